@@ -1,0 +1,52 @@
+"""Create the project's virtual environment (.venv) on first use and keep it in step with pyproject.toml.
+
+Only the Python standard library is used here, so this works on a fresh machine
+with nothing but Python (3.11+) and pip.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import subprocess
+import sys
+import venv
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+VENV = ROOT / ".venv"
+STAMP = VENV / ".mmftc-install-stamp"
+
+
+def _venv_python() -> Path:
+    return VENV / ("Scripts/python.exe" if os.name == "nt" else "bin/python")
+
+
+def ensure_venv(extras: str = "test") -> Path:
+    """Return the venv's python, creating the venv and installing the package (editable) if needed."""
+    if sys.version_info < (3, 11):
+        sys.exit(f"mmftc needs Python 3.11 or newer; this is {sys.version.split()[0]}")
+    py = _venv_python()
+    want = hashlib.sha256((ROOT / "pyproject.toml").read_bytes() + extras.encode()).hexdigest()
+    if py.exists() and STAMP.exists() and STAMP.read_text().strip() == want:
+        return py
+    if not py.exists():
+        print(f"[bootstrap] creating virtual environment in {VENV}", flush=True)
+        venv.EnvBuilder(with_pip=True, clear=False).create(VENV)
+    print("[bootstrap] installing mmftc and its dependencies (first run only)", flush=True)
+    pip = [str(py), "-m", "pip", "--disable-pip-version-check", "-q"]
+    subprocess.check_call(pip + ["install", "--upgrade", "pip"])
+    target = f".[{extras}]" if extras else "."
+    subprocess.check_call(pip + ["install", "-e", target], cwd=ROOT)
+    STAMP.write_text(want + "\n")
+    return py
+
+
+def run_in_venv(args: list[str], extras: str = "test") -> int:
+    py = ensure_venv(extras)
+    env = dict(os.environ)
+    env.setdefault("MPLBACKEND", "Agg")
+    # one BLAS thread: these problems are small, and two cores are shared (DESIGN.md §6)
+    env.setdefault("OPENBLAS_NUM_THREADS", "1")
+    env.setdefault("OMP_NUM_THREADS", "1")
+    return subprocess.call([str(py)] + args, cwd=ROOT, env=env)

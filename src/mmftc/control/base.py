@@ -1,0 +1,120 @@
+"""The one interface every controller has, and the registry of controllers.
+
+A controller is built from the vehicle it controls and the sampling period,
+``factory(vehicle, Ts)``, and then used as::
+
+    controller.reset()
+    command = controller.step(observation)
+
+``reset()`` returns it to its initial state; ``step`` sees only the
+:class:`Observation` (the measured state, the reference, the driver's inputs)
+and returns a :class:`Command`.  Whatever a controller remembers between steps
+lives in one explicit ``state`` value that ``step`` replaces, never mutates, so
+two runs never share anything and a run is repeatable.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from mmftc.errors import UnknownNameError
+from mmftc.params import Vehicle
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What a controller sees at one sampling instant k (DESIGN.md §1)."""
+
+    k: int
+    """Sample index."""
+    t: float
+    """Time, s."""
+    x: np.ndarray
+    """Measured state [beta, gamma, alpha_f, alpha_r, kappa_fl, kappa_fr, kappa_rl, kappa_rr]."""
+    ref: np.ndarray
+    """Reference R_r = [beta_r, gamma_r, alpha_fr, alpha_rr, kappa_r x4] from the reference model."""
+    v: float
+    """Measured longitudinal speed, m/s."""
+    v_ref: float
+    """Target speed, m/s."""
+    delta_driver: float
+    """The driver's steer as a road-wheel angle, rad."""
+    mu: float
+    """Road friction known to the controller."""
+    u_prev: np.ndarray
+    """The command this controller gave at k-1 (zeros at k = 0)."""
+
+    @property
+    def valid(self) -> bool:
+        """True when every measured number is finite."""
+        return bool(np.all(np.isfinite(self.x)) and np.all(np.isfinite(self.ref))
+                    and np.isfinite(self.v) and np.isfinite(self.delta_driver))
+
+
+@dataclass(frozen=True)
+class Command:
+    """A controller's output: u = [delta_f, delta_r, T_fl, T_fr, T_rl, T_rr] and what to log."""
+
+    u: np.ndarray
+    status: int = 0
+    """0: normal; anything else: a fallback was used (the meaning is the controller's)."""
+    info: dict[str, float] = field(default_factory=dict)
+    """Scalars to put in the trajectory record, one column each (e.g. lambda_1..lambda_8)."""
+
+
+@runtime_checkable
+class Controller(Protocol):
+    name: str
+
+    def reset(self) -> None: ...
+
+    def step(self, obs: Observation) -> Command: ...
+
+
+ControllerFactory = Callable[[Vehicle, float], Controller]
+
+
+@dataclass(frozen=True)
+class _Entry:
+    factory: ControllerFactory
+    summary: str
+
+
+_REGISTRY: dict[str, _Entry] = {}
+
+
+def register_controller(name: str, summary: str):
+    """Decorator: register a controller factory under ``name`` with a one-line summary."""
+    def deco(factory: ControllerFactory) -> ControllerFactory:
+        if name in _REGISTRY:
+            raise ValueError(f"controller {name!r} is registered twice")
+        _REGISTRY[name] = _Entry(factory, summary)
+        return factory
+    return deco
+
+
+def controller_names() -> list[str]:
+    _load_builtins()
+    return list(_REGISTRY)
+
+
+def controller_summaries() -> dict[str, str]:
+    _load_builtins()
+    return {k: e.summary for k, e in _REGISTRY.items()}
+
+
+def make_controller(name: str, vehicle: Vehicle, Ts: float) -> Controller:
+    """Build a registered controller; an unknown name raises UnknownNameError."""
+    _load_builtins()
+    if name not in _REGISTRY:
+        raise UnknownNameError("controller", name, list(_REGISTRY))
+    return _REGISTRY[name].factory(vehicle, Ts)
+
+
+def _load_builtins() -> None:
+    # importing registers them; kept lazy so base has no import cycle
+    from mmftc.control import baselines  # noqa: F401

@@ -1,0 +1,91 @@
+"""Figures of one run, from its trajectory record only (never from live objects)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from mmftc.params import WHEELS  # noqa: E402
+from mmftc.sim.trajectory import Trajectory  # noqa: E402
+
+
+def _switches(ax, traj: Trajectory) -> None:
+    for ts in traj.meta.get("mode_switch_times", []) or []:
+        ax.axvline(ts, color="0.6", lw=0.8, ls=":")
+
+
+def _band(ax, limit: float | None) -> None:
+    if limit:
+        ax.axhspan(-limit, limit, color="tab:green", alpha=0.07, lw=0)
+        for s in (-1, 1):
+            ax.axhline(s * limit, color="tab:green", lw=0.8, ls="--")
+
+
+def plot_run(traj: Trajectory, path: str | os.PathLike, title: str | None = None) -> Path:
+    """A 3x2 panel of the run: yaw rate, sideslip, slip angles, slip ratios, torques, steer."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    t = traj["t"]
+    m = traj.meta
+    fig, axs = plt.subplots(3, 2, figsize=(11, 8.5), sharex=True, constrained_layout=True)
+
+    ax = axs[0, 0]
+    ax.plot(t, traj["gamma"], label=r"$\gamma$")
+    ax.plot(t, traj["gamma_r"], "k--", lw=1, label=r"$\gamma_r$")
+    ax.set_ylabel("yaw rate (rad/s)")
+    ax.legend(loc="best", fontsize=8)
+
+    ax = axs[0, 1]
+    ax.plot(t, traj["beta"], label=r"$\beta$")
+    ax.plot(t, traj["beta_r"], "k--", lw=1, label=r"$\beta_r$")
+    _band(ax, m.get("sideslip_limit"))
+    ax.set_ylabel("sideslip (rad)")
+    ax.legend(loc="best", fontsize=8)
+
+    ax = axs[1, 0]
+    ax.plot(t, traj["alpha_f"], label=r"$\alpha_f$")
+    ax.plot(t, traj["alpha_fr"], "--", lw=1, label=r"$\alpha_{fr}$")
+    ax.plot(t, traj["alpha_r"], label=r"$\alpha_r$")
+    ax.plot(t, traj["alpha_rr"], "--", lw=1, label=r"$\alpha_{rr}$")
+    _band(ax, m.get("slip_angle_front_limit"))
+    ax.set_ylabel("slip angle (rad)")
+    ax.legend(loc="best", fontsize=8, ncol=2)
+
+    ax = axs[1, 1]
+    for w in WHEELS:
+        ax.plot(t, traj[f"kappa_{w}"], label=rf"$\kappa_{{{w}}}$")
+    _band(ax, m.get("slip_ratio_limit"))
+    ax.set_ylabel("slip ratio (-)")
+    ax.legend(loc="best", fontsize=8, ncol=2)
+
+    ax = axs[2, 0]
+    for w in WHEELS:
+        ax.plot(t, traj[f"act_T_{w}"], label=f"$T_{{{w}}}$")
+    _band(ax, m.get("torque_max"))
+    ax.set_ylabel("wheel torque, applied (N·m)")
+    ax.set_xlabel("time (s)")
+    ax.legend(loc="best", fontsize=8, ncol=2)
+
+    ax = axs[2, 1]
+    ax.plot(t, np.degrees(traj["act_delta_f"]), label=r"$\delta_f$")
+    ax.plot(t, np.degrees(traj["act_delta_r"]), label=r"$\delta_r$")
+    ax.plot(t, np.degrees(traj["delta_driver"]), "k--", lw=1, label="driver")
+    ax.set_ylabel("road-wheel steer, applied (deg)")
+    ax.set_xlabel("time (s)")
+    ax.legend(loc="best", fontsize=8)
+
+    for a in axs.flat:
+        _switches(a, traj)
+        a.grid(alpha=0.3)
+    fig.suptitle(title or f"{m.get('scenario', '')} — {m.get('controller', '')}")
+    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path

@@ -1,0 +1,1 @@
+"""Scenarios, the closed loop, the trajectory record and metrics."""

@@ -1,0 +1,62 @@
+"""Driver steer inputs as functions of time (road-wheel angle, rad)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Constant:
+    """A fixed steer angle."""
+
+    angle: float
+
+    def __call__(self, t: float) -> float:
+        return self.angle
+
+
+@dataclass(frozen=True)
+class Step:
+    """A step steer (ISO 7401 style): zero until ``start``, a linear ramp over ``rise_time``, then held."""
+
+    angle: float
+    start: float = 0.5
+    rise_time: float = 0.15
+
+    def __call__(self, t: float) -> float:
+        if t <= self.start:
+            return 0.0
+        if self.rise_time <= 0 or t >= self.start + self.rise_time:
+            return self.angle
+        return self.angle * (t - self.start) / self.rise_time
+
+
+@dataclass(frozen=True)
+class Sine:
+    """``offset + angle sin(2 pi f (t - start))`` from ``start``, for ``cycles`` periods (None: forever)."""
+
+    angle: float
+    frequency: float
+    start: float = 0.0
+    cycles: float | None = None
+    offset: float = 0.0
+
+    def __call__(self, t: float) -> float:
+        tau = t - self.start
+        if tau < 0 or (self.cycles is not None and tau * self.frequency > self.cycles):
+            return self.offset
+        return self.offset + self.angle * math.sin(2.0 * math.pi * self.frequency * tau)
+
+
+@dataclass(frozen=True)
+class Table:
+    """Linear interpolation in a table of (time, angle); held beyond its ends."""
+
+    times: tuple[float, ...]
+    angles: tuple[float, ...]
+
+    def __call__(self, t: float) -> float:
+        return float(np.interp(t, self.times, self.angles))

@@ -1,0 +1,88 @@
+"""Metrics of one run, computed from the trajectory record alone (DESIGN.md §4).
+
+Keys and units exactly as the contract gives them:
+
+    yaw_rate_error_max, yaw_rate_error_rms   |gamma - gamma_r|, rad/s
+    alpha_f_error_max                        |alpha_f - alpha_fr|, rad
+    sideslip_max                             max |beta|, rad
+    slip_ratio_max                           max |kappa| over the four wheels
+    slip_ratio_violation_s                   seconds any |kappa| exceeds the stable range
+    torque_limit_violation_s                 seconds any commanded torque exceeds its limit
+    mode_accuracy                            share of steps where argmax lambda is the true mode
+                                             (None where the controller has no recognizer)
+    mode_detection_delay_s                   mean time from a mode switch to argmax lambda being right
+    stable                                   True when the run ends with no divergence
+    controller_step_us_median                wall time of one controller step, microseconds
+
+A switch that is never recognised before the next switch (or the end) counts
+with the whole time to that point.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from mmftc.params import WHEELS
+from mmftc.sim.trajectory import Trajectory
+
+METRIC_KEYS = (
+    "yaw_rate_error_max", "yaw_rate_error_rms", "alpha_f_error_max", "sideslip_max",
+    "slip_ratio_max", "slip_ratio_violation_s", "torque_limit_violation_s", "mode_accuracy",
+    "mode_detection_delay_s", "stable", "controller_step_us_median",
+)
+LAMBDA_COLUMNS = tuple(f"lambda_{i}" for i in range(1, 9))
+
+
+def recognised_mode(traj: Trajectory) -> np.ndarray | None:
+    """argmax lambda as a mode number 1..8 per step, or None if the run has no recognizer."""
+    if not all(c in traj for c in LAMBDA_COLUMNS):
+        return None
+    lam = traj.matrix(LAMBDA_COLUMNS)
+    return np.argmax(lam, axis=1) + 1
+
+
+def compute_metrics(traj: Trajectory) -> dict:
+    n = len(traj)
+    Ts = float(traj.meta.get("Ts", traj["t"][1] - traj["t"][0] if n > 1 else 0.05))
+    yaw_err = np.abs(traj["gamma"] - traj["gamma_r"])
+    af_err = np.abs(traj["alpha_f"] - traj["alpha_fr"])
+    kappa = np.abs(traj.matrix([f"kappa_{w}" for w in WHEELS]))
+    torque = np.abs(traj.matrix([f"u_T_{w}" for w in WHEELS]))
+    kappa_lim = float(traj.meta.get("slip_ratio_limit", 0.1))
+    t_lim = float(traj.meta.get("torque_max", 1000.0))
+    finite = bool(np.all(np.isfinite(yaw_err)))
+
+    out: dict = {
+        "yaw_rate_error_max": float(yaw_err.max()) if n else math.nan,
+        "yaw_rate_error_rms": float(np.sqrt(np.mean(yaw_err ** 2))) if n else math.nan,
+        "alpha_f_error_max": float(af_err.max()) if n else math.nan,
+        "sideslip_max": float(np.abs(traj["beta"]).max()) if n else math.nan,
+        "slip_ratio_max": float(kappa.max()) if n else math.nan,
+        "slip_ratio_violation_s": float(np.any(kappa > kappa_lim, axis=1).sum() * Ts),
+        "torque_limit_violation_s": float(np.any(torque > t_lim * (1 + 1e-9), axis=1).sum() * Ts),
+        "mode_accuracy": None,
+        "mode_detection_delay_s": None,
+        "stable": bool(not traj.meta.get("diverged", False) and finite),
+        "controller_step_us_median": float(np.median(traj["ctrl_us"])) if n else math.nan,
+    }
+    rec = recognised_mode(traj)
+    if rec is not None:
+        true = traj["true_mode"].astype(int)
+        out["mode_accuracy"] = float(np.mean(rec == true))
+        out["mode_detection_delay_s"] = detection_delay(true, rec, Ts)
+    return out
+
+
+def detection_delay(true: np.ndarray, rec: np.ndarray, Ts: float) -> float | None:
+    """Mean over mode switches of the time until the recognised mode equals the new true mode."""
+    switches = [i for i in range(1, len(true)) if true[i] != true[i - 1]]
+    if not switches:
+        return None
+    ends = switches[1:] + [len(true)]
+    delays = []
+    for i, end in zip(switches, ends):
+        hit = np.nonzero(rec[i:end] == true[i])[0]
+        delays.append((hit[0] if hit.size else end - i) * Ts)
+    return float(np.mean(delays))

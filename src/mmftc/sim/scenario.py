@@ -1,0 +1,305 @@
+"""Scenarios: TOML files, validated, turned into what the closed loop needs.
+
+A scenario fully determines its result.  Angles in files are in degrees (the
+field names say so), everything else SI.  Example (the shipped files are in
+``src/mmftc/scenarios``)::
+
+    name = "left-turn-modes-20"
+    description = "..."
+    Ts = 0.05
+    steps = 160
+
+    [vehicle]
+    preset = "ddev-midsize"
+    surface = "dry"
+    body = { m = 1700.0 }        # optional overrides of VehicleParams fields
+
+    [speed]
+    initial = 20.0
+    target = 20.0
+
+    [road]
+    mu = 1.0                     # or mu_table = [[0.0, 1.0], [3.0, 0.4]]
+
+    [steer]
+    kind = "step"                # constant | step | sine | table
+    angle_deg = 1.5              # road-wheel angle (unit = "handwheel" divides by the steering ratio)
+    start = 0.5
+
+    [[modes]]                    # typical operating modes over time (Table 2)
+    start = 0.0
+    mode = 8
+
+    [[faults]]                   # any other actuator faults (eq. 9)
+    actuators = ["T_fl"]
+    kind = "loss_of_effectiveness"
+    sigma = 0.5
+    start = 2.0
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from mmftc.errors import UnknownNameError, UserInputError
+from mmftc.faults import FaultEvent, FaultPlan, ModeSchedule, resolve_actuators
+from mmftc.params import Vehicle, check_friction, override, vehicle_preset
+from mmftc.sim import manoeuvres
+
+
+class _Spec(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class VehicleSpec(_Spec):
+    preset: str = "ddev-midsize"
+    surface: str = "dry"
+    body: dict[str, float] = Field(default_factory=dict)
+    limits: dict[str, float] = Field(default_factory=dict)
+    stability: dict[str, float] = Field(default_factory=dict)
+
+
+class SpeedSpec(_Spec):
+    initial: float = Field(20.0, gt=0.0, le=80.0, description="initial speed, m/s")
+    target: float | None = Field(None, ge=0.0, le=80.0, description="target speed, m/s (default: initial)")
+
+
+class RoadSpec(_Spec):
+    mu: float | None = Field(None, gt=0.0, le=1.5, description="road friction (default: the surface's)")
+    mu_table: list[tuple[float, float]] | None = Field(
+        None, description="[[time, mu], ...], held between entries")
+
+    @model_validator(mode="after")
+    def _one(self):
+        if self.mu is not None and self.mu_table is not None:
+            raise ValueError("give mu or mu_table, not both")
+        if self.mu_table is not None:
+            if not self.mu_table:
+                raise ValueError("mu_table is empty")
+            times = [t for t, _ in self.mu_table]
+            if any(b <= a for a, b in zip(times, times[1:])):
+                raise ValueError("mu_table times must increase")
+            for _, m in self.mu_table:
+                check_friction(m, "mu_table mu")
+        return self
+
+
+class SteerSpec(_Spec):
+    kind: Literal["constant", "step", "sine", "table"] = "constant"
+    angle_deg: float = Field(0.0, ge=-90.0, le=90.0, description="amplitude, degrees")
+    start: float = Field(0.0, ge=0.0, description="s")
+    rise_time: float = Field(0.15, ge=0.0, description="step ramp time, s")
+    frequency: float | None = Field(None, gt=0.0, le=20.0, description="sine frequency, Hz")
+    cycles: float | None = Field(None, gt=0.0)
+    offset_deg: float = Field(0.0, ge=-90.0, le=90.0)
+    table: list[tuple[float, float]] | None = Field(None, description="[[time, angle_deg], ...]")
+    unit: Literal["road_wheel", "handwheel"] = "road_wheel"
+
+    @model_validator(mode="after")
+    def _needs(self):
+        if self.kind == "sine" and self.frequency is None:
+            raise ValueError("kind = 'sine' needs frequency")
+        if self.kind == "table":
+            if not self.table:
+                raise ValueError("kind = 'table' needs a non-empty table")
+            times = [t for t, _ in self.table]
+            if any(b <= a for a, b in zip(times, times[1:])):
+                raise ValueError("table times must increase")
+        return self
+
+
+class ModeSpec(_Spec):
+    start: float = Field(ge=0.0, description="s")
+    mode: int = Field(ge=1, le=8)
+
+
+class FaultSpec(_Spec):
+    actuators: list[str] | str
+    kind: Literal["loss_of_effectiveness", "offset", "stuck"]
+    start: float = Field(0.0, ge=0.0)
+    end: float | None = None
+    sigma: float = Field(1.0, ge=0.0, le=1.0)
+    delta: float = 0.0
+    value: float | None = None
+
+
+class ScenarioSpec(_Spec):
+    name: str = Field(min_length=1)
+    description: str = ""
+    Ts: float = Field(0.05, gt=0.0, le=1.0, description="control period, s")
+    steps: int | None = Field(None, ge=1, le=10_000_000)
+    duration: float | None = Field(None, gt=0.0)
+    vehicle: VehicleSpec = Field(default_factory=VehicleSpec)
+    speed: SpeedSpec = Field(default_factory=SpeedSpec)
+    road: RoadSpec = Field(default_factory=RoadSpec)
+    steer: SteerSpec = Field(default_factory=SteerSpec)
+    modes: list[ModeSpec] = Field(default_factory=list)
+    faults: list[FaultSpec] = Field(default_factory=list)
+
+    @model_validator(mode="after")
+    def _length(self):
+        if (self.steps is None) == (self.duration is None):
+            raise ValueError("give exactly one of steps and duration")
+        return self
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario, ready to run."""
+
+    spec: ScenarioSpec
+    vehicle: Vehicle
+    steer: object
+    faults: FaultPlan
+    source: str = "<memory>"
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+    @property
+    def description(self) -> str:
+        return self.spec.description
+
+    @property
+    def Ts(self) -> float:
+        return self.spec.Ts
+
+    @property
+    def n_steps(self) -> int:
+        if self.spec.steps is not None:
+            return self.spec.steps
+        return int(round(self.spec.duration / self.spec.Ts))
+
+    @property
+    def initial_speed(self) -> float:
+        return self.spec.speed.initial
+
+    def target_speed(self, t: float) -> float:
+        s = self.spec.speed
+        return s.initial if s.target is None else s.target
+
+    def mu(self, t: float) -> np.ndarray:
+        """Road friction under each wheel [fl, fr, rl, rr] at time t."""
+        r = self.spec.road
+        if r.mu_table is not None:
+            val = r.mu_table[0][1]
+            for tt, m in r.mu_table:
+                if t >= tt - 1e-9:
+                    val = m
+        else:
+            val = self.vehicle.tyre.mu if r.mu is None else r.mu
+        return np.full(4, float(val))
+
+    def driver_steer(self, t: float) -> float:
+        """The driver's steer as a road-wheel angle, rad."""
+        return float(self.steer(t))
+
+
+def _build_steer(s: SteerSpec, steering_ratio: float):
+    scale = math.radians(1.0) / (steering_ratio if s.unit == "handwheel" else 1.0)
+    if s.kind == "constant":
+        return manoeuvres.Constant(s.angle_deg * scale)
+    if s.kind == "step":
+        return manoeuvres.Step(s.angle_deg * scale, s.start, s.rise_time)
+    if s.kind == "sine":
+        return manoeuvres.Sine(s.angle_deg * scale, s.frequency, s.start, s.cycles, s.offset_deg * scale)
+    return manoeuvres.Table(tuple(t for t, _ in s.table), tuple(a * scale for _, a in s.table))
+
+
+def build_scenario(spec: ScenarioSpec, source: str = "<memory>") -> Scenario:
+    """Turn a validated spec into a Scenario; parameter errors become UserInputError naming the field."""
+    where = f"{source}: " if source != "<memory>" else ""
+    try:
+        veh = vehicle_preset(spec.vehicle.preset, spec.vehicle.surface)
+        veh = Vehicle(
+            body=override(veh.body, spec.vehicle.body, "vehicle.body"),
+            tyre=veh.tyre,
+            limits=override(veh.limits, spec.vehicle.limits, "vehicle.limits"),
+            stability=override(veh.stability, spec.vehicle.stability, "vehicle.stability"),
+            name=veh.name,
+        )
+        steer = _build_steer(spec.steer, veh.body.steering_ratio)
+        modes = ModeSchedule(tuple((m.start, m.mode) for m in spec.modes)) if spec.modes else None
+        events = []
+        for i, f in enumerate(spec.faults):
+            try:
+                events.append(FaultEvent(resolve_actuators(f.actuators), f.kind, f.start, f.end,
+                                         sigma=f.sigma, delta=f.delta, value=f.value))
+            except (UserInputError, ValueError) as e:
+                raise UserInputError(f"faults[{i}]: {e}") from None
+        plan = FaultPlan(modes, tuple(events))
+    except UnknownNameError as e:
+        raise UserInputError(f"{where}{e}") from None
+    except (UserInputError, ValueError) as e:
+        raise UserInputError(f"{where}{e}") from None
+    return Scenario(spec=spec, vehicle=veh, steer=steer, faults=plan, source=source)
+
+
+def _format_validation(e: ValidationError, source: str) -> str:
+    parts = []
+    for err in e.errors():
+        loc = ".".join(str(p) for p in err["loc"]) or "(top level)"
+        msg = err["msg"]
+        if err["type"] == "extra_forbidden":
+            msg = "is not a known field"
+        inp = err.get("input")
+        shown = "" if err["type"] in ("missing",) or isinstance(inp, dict) else f" (got {inp!r})"
+        parts.append(f"{loc}: {msg}{shown}")
+    return f"{source}: invalid scenario: " + "; ".join(parts)
+
+
+def parse_scenario(data: dict, source: str = "<memory>") -> Scenario:
+    """Validate a scenario given as a dict (the parsed TOML)."""
+    try:
+        spec = ScenarioSpec.model_validate(data)
+    except ValidationError as e:
+        raise UserInputError(_format_validation(e, source)) from None
+    return build_scenario(spec, source)
+
+
+def load_scenario_file(path: str | Path) -> Scenario:
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise UserInputError(f"cannot read scenario file {path}: {e.strerror}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise UserInputError(f"{path}: not valid TOML: {e}") from None
+    return parse_scenario(data, str(path))
+
+
+def _shipped_dir():
+    return resources.files("mmftc") / "scenarios"
+
+
+def shipped_scenarios() -> dict[str, str]:
+    """Shipped scenario name -> its one-line description."""
+    out = {}
+    for f in sorted(_shipped_dir().iterdir(), key=lambda p: p.name):
+        if f.name.endswith(".toml"):
+            data = tomllib.loads(f.read_text())
+            out[f.name[:-5]] = data.get("description", "").strip().splitlines()[0] if data.get("description") else ""
+    return out
+
+
+def load_scenario(name_or_path: str) -> Scenario:
+    """A shipped scenario by name, or a scenario file by path."""
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.exists():
+        return load_scenario_file(p)
+    known = shipped_scenarios()
+    if name_or_path not in known:
+        raise UnknownNameError("scenario", name_or_path, list(known))
+    f = _shipped_dir() / f"{name_or_path}.toml"
+    return parse_scenario(tomllib.loads(f.read_text()), f"scenario {name_or_path}")

@@ -1,0 +1,122 @@
+"""The trajectory record: one row per control step, named columns, saved as CSV and read back.
+
+The CSV's first line is ``# mmftc-trajectory 1 <json metadata>``; the second the
+column names; then one row per step, every number written with 17 significant
+digits so that reading it back gives the same floats.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import tempfile
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+
+import numpy as np
+
+_MAGIC = "# mmftc-trajectory 1 "
+
+
+class Trajectory:
+    """Named columns of equal length, and metadata."""
+
+    def __init__(self, columns: Mapping[str, np.ndarray], meta: Mapping | None = None):
+        cols = {k: np.asarray(v, dtype=float) for k, v in columns.items()}
+        lengths = {len(v) for v in cols.values()}
+        if len(lengths) > 1:
+            raise ValueError(f"trajectory columns differ in length: {sorted(lengths)}")
+        self.columns = cols
+        self.meta = dict(meta or {})
+
+    @classmethod
+    def from_rows(cls, rows: Iterable[Mapping[str, float]], meta: Mapping | None = None) -> "Trajectory":
+        rows = list(rows)
+        names: list[str] = []
+        seen = set()
+        for r in rows:
+            for k in r:
+                if k not in seen:
+                    seen.add(k)
+                    names.append(k)
+        cols = {n: np.array([float(r.get(n, np.nan)) for r in rows]) for n in names}
+        return cls(cols, meta)
+
+    def __len__(self) -> int:
+        return len(next(iter(self.columns.values()))) if self.columns else 0
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        try:
+            return self.columns[name]
+        except KeyError:
+            raise KeyError(f"no column {name!r} in the trajectory") from None
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.columns
+
+    @property
+    def names(self) -> list[str]:
+        return list(self.columns)
+
+    def matrix(self, names: Iterable[str]) -> np.ndarray:
+        return np.stack([self[n] for n in names], axis=-1)
+
+    def to_csv(self, path: str | os.PathLike) -> Path:
+        """Write atomically (temporary file in the same folder, then rename)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        buf = io.StringIO()
+        buf.write(_MAGIC + json.dumps(self.meta, sort_keys=True, default=_json_default) + "\n")
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(self.names)
+        data = self.matrix(self.names) if self.columns else np.zeros((0, 0))
+        for row in data:
+            w.writerow([repr(float(v)) for v in row])
+        atomic_write_text(path, buf.getvalue())
+        return path
+
+    @classmethod
+    def from_csv(cls, path: str | os.PathLike) -> "Trajectory":
+        with open(path, newline="") as fh:
+            first = fh.readline()
+            if not first.startswith(_MAGIC):
+                raise ValueError(f"{path} is not an mmftc trajectory file (first line must start with {_MAGIC.strip()!r})")
+            meta = json.loads(first[len(_MAGIC):])
+            reader = csv.reader(fh)
+            names = next(reader)
+            rows = [[float(v) for v in r] for r in reader if r]
+        data = np.array(rows, dtype=float).reshape(len(rows), len(names))
+        return cls({n: data[:, i] for i, n in enumerate(names)}, meta)
+
+
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(f"{type(o).__name__} is not JSON serialisable")
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> None:
+    """Write ``text`` to ``path`` so that readers see the old file or the new one, never half."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", newline="") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def atomic_write_json(path: str | os.PathLike, obj) -> None:
+    atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=False, default=_json_default) + "\n")
