@@ -3,6 +3,7 @@
     mmftc run SCENARIO --controller NAME --out DIR
     mmftc scenarios
     mmftc controllers
+    mmftc vehicle [--preset NAME] [--surface NAME]
 
 A user mistake (an unknown name, a bad file, a value out of range) prints one
 line naming what is wrong and what is allowed, and exits with status 2.
@@ -91,6 +92,46 @@ def cmd_controllers(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_vehicle(args: argparse.Namespace) -> int:
+    import dataclasses
+    import math
+
+    from mmftc.params import vehicle_preset
+    from mmftc.vehicle.model import ModelParams
+    from mmftc.vehicle.tyre import peak_slip
+
+    veh = vehicle_preset(args.preset, args.surface)
+    b = veh.body
+    print(f"vehicle preset {veh.name!r} on {veh.tyre.name!r} (SI units)")
+    for group in (b, veh.limits, veh.stability):
+        print(f"[{type(group).__name__}]")
+        for f in dataclasses.fields(group):
+            print(f"  {f.name:<20} {getattr(group, f.name):.6g}")
+    print("[tyre]")
+    for d, mf in (("longitudinal", veh.tyre.longitudinal), ("lateral", veh.tyre.lateral)):
+        print(f"  {d:<12} B {mf.B:g}  C {mf.C:g}  D {mf.D:g}  E {mf.E:g}  pK2 {mf.pK2:g}  pK3 {mf.pK3:g}  "
+              f"Fz0 {mf.Fz0:g} N  peak slip at Fz0 {mf.peak_slip:.4f}")
+    mp = ModelParams.from_vehicle(veh)
+    fz = b.static_loads()
+    K = mp.understeer_gradient()
+    print("[derived]")
+    print(f"  static loads fl fr rl rr   {', '.join(f'{x:.1f}' for x in fz)} N")
+    print(f"  lateral peak slip f / r    {float(peak_slip(veh.tyre.lateral, fz[0])):.4f} / "
+          f"{float(peak_slip(veh.tyre.lateral, fz[2])):.4f} rad")
+    print(f"  cornering stiffness C_f    {mp.C_af:.1f} N/rad (front axle, eq. 6)")
+    print(f"  cornering stiffness C_r    {mp.C_ar:.1f} N/rad (rear axle, eq. 6)")
+    print(f"  slip stiffness C_k         {', '.join(f'{c:.1f}' for c in mp.C_k)} N (eq. 4)")
+    print(f"  understeer gradient K      {K:.4e} s^2/m^2  (K L = {math.degrees(K * mp.L) * 9.81:.2f} deg/g)")
+    if K > 0:
+        print(f"  characteristic speed       {1 / math.sqrt(K):.1f} m/s")
+    for v in (10.0, 20.0, 30.0):
+        print(f"  yaw-rate gain at {v:>4.0f} m/s   {v / (mp.L * (1 + K * v * v)):.4f} 1/s")
+    msh = b.m_sprung * b.h_s
+    print(f"  roll gradient              {math.degrees(msh / (b.K_roll - msh * 9.81)) * 9.81:.2f} deg/g")
+    print(f"  roll natural frequency     {math.sqrt((b.K_roll - msh * 9.81) / b.Ix) / (2 * math.pi):.2f} Hz")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mmftc", description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -107,6 +148,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_scenarios)
     c = sub.add_parser("controllers", help="list the controllers")
     c.set_defaults(func=cmd_controllers)
+    v = sub.add_parser("vehicle", help="print a vehicle preset's parameters and derived quantities")
+    v.add_argument("--preset", default="ddev-midsize")
+    v.add_argument("--surface", default="dry", help="dry, wet, snow or ice")
+    v.set_defaults(func=cmd_vehicle)
     return p
 
 

@@ -301,6 +301,9 @@ class VehicleParams:
         _check(n, "h_rc", self.h_rc, self.h_rc < self.h, f"< h = {self.h:g}")
         _check(n, "roll_front_share", self.roll_front_share, 0.0 < self.roll_front_share < 1.0,
                "in (0, 1)")
+        k_min = (self.m - 4.0 * self.m_unsprung) * G * (self.h - self.h_rc)
+        _check(n, "K_roll", self.K_roll, self.K_roll > k_min,
+               f"> m_sprung g h_s = {k_min:.0f} N·m/rad (or the body rolls over under its own weight)")
 
     # ---- derived quantities -------------------------------------------------
     @property

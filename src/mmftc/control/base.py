@@ -47,6 +47,10 @@ class Observation:
     """Road friction known to the controller."""
     u_prev: np.ndarray
     """The command this controller gave at k-1 (zeros at k = 0)."""
+    ax: float = 0.0
+    """Measured longitudinal acceleration of the CG (body frame), m/s²."""
+    ay: float = 0.0
+    """Measured lateral acceleration of the CG (body frame), m/s²."""
 
     @property
     def valid(self) -> bool:

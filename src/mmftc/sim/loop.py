@@ -95,8 +95,9 @@ def simulate(scenario: Scenario, controller: Controller, config: LoopConfig | No
         x = plant.measure(s, u_act_prev)
         v = float(s[IVX])
         ref = reference(d_drv, v, v_ref, mu, mp, veh.body, cfg.reference)
+        ax, ay = plant.accelerations(s, u_act_prev, mu4)   # what an IMU reads at t_k
         obs = Observation(k=k, t=t, x=x, ref=ref, v=v, v_ref=v_ref, delta_driver=d_drv,
-                          mu=mu, u_prev=u_cmd_prev.copy())
+                          mu=mu, u_prev=u_cmd_prev.copy(), ax=float(ax), ay=float(ay))
         t0 = time.perf_counter()
         cmd = controller.step(obs)
         ctrl_us = (time.perf_counter() - t0) * 1e6
@@ -113,7 +114,6 @@ def simulate(scenario: Scenario, controller: Controller, config: LoopConfig | No
         fault = sched.fault_at(t, held_now)
         u_act = saturate(fault.apply(u_cmd), u_act_prev, veh.limits, Ts)
         mode = scenario.faults.true_mode(t, fault)
-        ax, ay = plant.accelerations(s, u_act, mu4)
         fz = plant.vertical_loads(s)
 
         row: dict[str, float] = {"k": k, "t": t}

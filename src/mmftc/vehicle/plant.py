@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mmftc.params import G, Vehicle
+from mmftc.params import G, Vehicle, VehicleParams
 from mmftc.vehicle.tyre import combined_forces, slip_stiffness
 
 PLANT_STATE_NAMES: tuple[str, ...] = (
@@ -71,6 +71,40 @@ class PlantConfig:
             raise ValueError(f"PlantConfig.max_substeps = {self.max_substeps!r} is not allowed: must be an integer >= substeps")
 
 
+def wheel_loads(ax, ay, roll_moment, body: VehicleParams):
+    """Vertical loads [fl, fr, rl, rr] from the accelerations and the suspension roll moment, N.
+
+    Static load, plus the longitudinal transfer ``m ax h / (2L)``, plus the lateral
+    transfer of each axle: the axle's share of the suspension roll moment
+    ``K_phi phi + C_phi phi'``, the roll-centre part ``m_s ay (l_other/L) h_rc`` and the
+    unsprung part ``2 m_u ay r``, all over the track.  A positive ay (left turn)
+    loads the right wheels.  Loads never go below zero (wheel lift).
+    """
+    b = body
+    ax = np.asarray(ax, dtype=float)[..., None]
+    ay = np.asarray(ay, dtype=float)[..., None]
+    roll_moment = np.asarray(roll_moment, dtype=float)[..., None]
+    eps = np.array([b.roll_front_share, b.roll_front_share,
+                    1 - b.roll_front_share, 1 - b.roll_front_share])
+    axle_share = np.array([b.lr, b.lr, b.lf, b.lf]) / b.L
+    lateral = (eps * roll_moment + b.m_sprung * ay * axle_share * b.h_rc
+               + 2.0 * b.m_unsprung * ay * b.r) / b.track
+    longitudinal = b.m * ax * b.h / (2.0 * b.L) * np.array([-1.0, -1.0, 1.0, 1.0])
+    side = np.array([-1.0, 1.0, -1.0, 1.0])
+    return np.maximum(np.asarray(b.static_loads()) + longitudinal + side * lateral, 0.0)
+
+
+def quasi_static_loads(ax, ay, body: VehicleParams):
+    """Wheel loads in steady state at the accelerations (ax, ay), e.g. from an IMU, N.
+
+    The steady roll angle is ``m_s h_s ay / (K_phi - m_s g h_s)``.
+    """
+    b = body
+    msh = b.m_sprung * b.h_s
+    phi = msh * np.asarray(ay, dtype=float) / (b.K_roll - msh * G)
+    return wheel_loads(ax, ay, b.K_roll * phi, b)
+
+
 class Plant:
     """The 8DOF plant for one vehicle description (configuration only, no run state).
 
@@ -89,7 +123,6 @@ class Plant:
         self._xw = np.array([b.lf, b.lf, -b.lr, -b.lr])
         self._yw = np.array([0.5, -0.5, 0.5, -0.5]) * b.track
         self._fz_static = np.array(b.static_loads())
-        self._side = np.array([-1.0, 1.0, -1.0, 1.0])  # +ay moves load to the right wheels
         ms, hs = b.m_sprung, b.h_s
         self._det = b.m * b.Ix - (ms * hs) ** 2
         # largest slip stiffness of any wheel (at twice the largest static load), for the substep bound
@@ -122,16 +155,8 @@ class Plant:
     def vertical_loads(self, s):
         """Vertical load of each wheel (shape (..., 4)), N; never negative."""
         b = self.vehicle.body
-        ax, ay = s[..., IAX, None], s[..., IAY, None]
-        phi, phid = s[..., IPHI, None], s[..., IPHID, None]
-        roll_moment = b.K_roll * phi + b.C_roll * phid
-        eps = np.array([b.roll_front_share, b.roll_front_share,
-                        1 - b.roll_front_share, 1 - b.roll_front_share])
-        axle_share = np.array([b.lr, b.lr, b.lf, b.lf]) / b.L
-        lateral = (eps * roll_moment + b.m_sprung * ay * axle_share * b.h_rc
-                   + 2.0 * b.m_unsprung * ay * b.r) / b.track
-        longitudinal = b.m * ax * b.h / (2.0 * b.L) * np.array([-1.0, -1.0, 1.0, 1.0])
-        return np.maximum(self._fz_static + longitudinal + self._side * lateral, 0.0)
+        roll_moment = b.K_roll * s[..., IPHI] + b.C_roll * s[..., IPHID]
+        return wheel_loads(s[..., IAX], s[..., IAY], roll_moment, b)
 
     def forces(self, s, u, mu):
         """Tyre forces: a dict of per-wheel arrays (wheel frame and body frame) and loads."""

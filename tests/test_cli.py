@@ -1,0 +1,57 @@
+"""The command line: outputs written, user mistakes exit 2 with one clear line."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from mmftc.cli import main
+from mmftc.sim.trajectory import Trajectory
+
+
+def test_run_writes_trajectory_metrics_and_figure(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["run", "step-steer-20", "--controller", "passive", "--out", str(out), "-q"]) == 0
+    traj = Trajectory.from_csv(out / "trajectory.csv")
+    assert len(traj) == 120 and traj.meta["scenario"] == "step-steer-20"
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["metrics"]["stable"] is True
+    assert (out / "figures" / "run.png").stat().st_size > 10_000
+    assert "stable" in capsys.readouterr().out
+
+
+def test_run_a_scenario_file(tmp_path):
+    p = tmp_path / "mine.toml"
+    p.write_text('name = "mine"\nsteps = 8\n[steer]\nkind = "constant"\nangle_deg = 1.0\n')
+    assert main(["run", str(p), "--out", str(tmp_path / "o"), "-q", "--no-figure"]) == 0
+    assert Trajectory.from_csv(tmp_path / "o" / "trajectory.csv").meta["scenario"] == "mine"
+
+
+@pytest.mark.parametrize("argv,expect", [
+    (["run", "step-steer", "--out", "x"], "unknown scenario 'step-steer' (did you mean 'step-steer-20'?)"),
+    (["run", "step-steer-20", "--controller", "pasive", "--out", "x"],
+     "unknown controller 'pasive' (did you mean 'passive'?); known: passive"),
+])
+def test_unknown_names_exit_2_with_one_line(argv, expect, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert expect in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+def test_bad_scenario_file_exits_2_without_traceback(tmp_path):
+    p = tmp_path / "bad.toml"
+    p.write_text('name = "bad"\nsteps = 10\n[road]\nmu = 3.0\n')
+    r = subprocess.run([sys.executable, "-m", "mmftc.cli", "run", str(p), "--out", str(tmp_path / "o")],
+                       capture_output=True, text=True)
+    assert r.returncode == 2
+    assert "road.mu" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_listings(capsys):
+    assert main(["scenarios"]) == 0
+    out = capsys.readouterr().out
+    assert "left-turn-modes-20" in out and "step-steer-20" in out
+    assert main(["controllers"]) == 0
+    assert "passive" in capsys.readouterr().out
