@@ -51,6 +51,10 @@ class Observation:
     """Measured longitudinal acceleration of the CG (body frame), m/s²."""
     ay: float = 0.0
     """Measured lateral acceleration of the CG (body frame), m/s²."""
+    mode_signal: int | None = None
+    """A given operating-mode signal: the true typical mode (0: a fault that is none).
+    Only controllers that are told the truth by design read it (``oracle``, and
+    ``hard-switch`` until a recognizer replaces it)."""
 
     @property
     def valid(self) -> bool:

@@ -92,12 +92,21 @@ def simulate(scenario: Scenario, controller: Controller, config: LoopConfig | No
             mp = mp_cache[mu] = ModelParams.from_vehicle(veh, mu=mu)
         d_drv = scenario.driver_steer(t)
         v_ref = scenario.target_speed(t)
+        for i, e in enumerate(sched.events):
+            if e.kind == "stuck" and e.value is None and e.active(t):
+                for a in e.actuators:
+                    held.setdefault((i, a), float(u_act_prev[a]))
+        held_now = {a: v_ for (i, a), v_ in held.items() if sched.events[i].active(t)}
+        fault = sched.fault_at(t, held_now)
+        mode = scenario.faults.true_mode(t, fault)
+
         x = plant.measure(s, u_act_prev)
         v = float(s[IVX])
-        ref = reference(d_drv, v, v_ref, mu, mp, veh.body, cfg.reference)
+        ref = reference(d_drv, v, v_ref, mu, mp, veh.body, cfg.reference, veh.tyre)
         ax, ay = plant.accelerations(s, u_act_prev, mu4)   # what an IMU reads at t_k
         obs = Observation(k=k, t=t, x=x, ref=ref, v=v, v_ref=v_ref, delta_driver=d_drv,
-                          mu=mu, u_prev=u_cmd_prev.copy(), ax=float(ax), ay=float(ay))
+                          mu=mu, u_prev=u_cmd_prev.copy(), ax=float(ax), ay=float(ay),
+                          mode_signal=mode)
         t0 = time.perf_counter()
         cmd = controller.step(obs)
         ctrl_us = (time.perf_counter() - t0) * 1e6
@@ -105,15 +114,7 @@ def simulate(scenario: Scenario, controller: Controller, config: LoopConfig | No
         invalid = u_cmd.shape != (6,) or not np.all(np.isfinite(u_cmd))
         if invalid:
             u_cmd = u_cmd_prev.copy()
-
-        for i, e in enumerate(sched.events):
-            if e.kind == "stuck" and e.value is None and e.active(t):
-                for a in e.actuators:
-                    held.setdefault((i, a), float(u_act_prev[a]))
-        held_now = {a: v_ for (i, a), v_ in held.items() if sched.events[i].active(t)}
-        fault = sched.fault_at(t, held_now)
         u_act = saturate(fault.apply(u_cmd), u_act_prev, veh.limits, Ts)
-        mode = scenario.faults.true_mode(t, fault)
         fz = plant.vertical_loads(s)
 
         row: dict[str, float] = {"k": k, "t": t}

@@ -43,7 +43,10 @@ def recognised_mode(traj: Trajectory) -> np.ndarray | None:
     return np.argmax(lam, axis=1) + 1
 
 
-def compute_metrics(traj: Trajectory) -> dict:
+def compute_metrics(traj: Trajectory, t_start: float | None = None) -> dict:
+    """The contract metrics of one run; ``t_start`` restricts them to the samples from then on."""
+    if t_start is not None:
+        traj = traj.where(traj["t"] >= t_start - 1e-9)
     n = len(traj)
     Ts = float(traj.meta.get("Ts", traj["t"][1] - traj["t"][0] if n > 1 else 0.05))
     yaw_err = np.abs(traj["gamma"] - traj["gamma_r"])

@@ -60,6 +60,11 @@ class Trajectory:
     def names(self) -> list[str]:
         return list(self.columns)
 
+    def where(self, mask) -> "Trajectory":
+        """The rows where ``mask`` is true (same metadata)."""
+        mask = np.asarray(mask, dtype=bool)
+        return Trajectory({k: v[mask] for k, v in self.columns.items()}, self.meta)
+
     def matrix(self, names: Iterable[str]) -> np.ndarray:
         return np.stack([self[n] for n in names], axis=-1)
 

@@ -30,7 +30,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from mmftc.params import G, Vehicle
-from mmftc.vehicle.tyre import slip_stiffness
+from mmftc.vehicle.tyre import secant_stiffness, slip_stiffness
 
 N_X = 8
 N_U = 6
@@ -68,15 +68,28 @@ class ModelParams:
 
     @classmethod
     def from_vehicle(cls, vehicle: Vehicle, mu: float | None = None, Fz=None,
-                     rolling_resistance: bool = True, v_min: float = 2.0) -> "ModelParams":
-        """Linearised tyre stiffnesses at the loads ``Fz`` (default static) and friction ``mu``."""
+                     rolling_resistance: bool = True, v_min: float = 2.0,
+                     x_operating=None) -> "ModelParams":
+        """Linearised tyre stiffnesses at the loads ``Fz`` (default static) and friction ``mu``.
+
+        With ``x_operating`` (a state [beta, gamma, alpha_f, alpha_r, kappa x4]) the
+        stiffnesses are the secants F(x)/x of the Magic Formula at its slip angles and slip
+        ratios, so that eqs. (4) and (6) give the tyre forces exactly there; without it they
+        are the slopes at zero slip.
+        """
         b = vehicle.body
         mu = vehicle.tyre.mu if mu is None else float(mu)
         fz = np.asarray(b.static_loads() if Fz is None else Fz, dtype=float)
         lat, lon = vehicle.tyre.lateral, vehicle.tyre.longitudinal
         mu_lat = mu * lat.D / vehicle.tyre.mu
-        c_y = slip_stiffness(lat, fz, mu_lat)
-        c_k = slip_stiffness(lon, fz, mu)
+        if x_operating is None:
+            c_y = slip_stiffness(lat, fz, mu_lat)
+            c_k = slip_stiffness(lon, fz, mu)
+        else:
+            xo = np.asarray(x_operating, dtype=float)
+            alpha = np.array([xo[2], xo[2], xo[3], xo[3]])
+            c_y = secant_stiffness(alpha, lat, fz, mu_lat)
+            c_k = secant_stiffness(xo[4:8], lon, fz, mu)
         t_rr = b.r * b.rolling_resistance * fz if rolling_resistance else np.zeros(4)
         return cls(m=b.m, Iz=b.Iz, lf=b.lf, lr=b.lr, track=b.track, r=b.r, J=b.J,
                    C_af=float(c_y[0] + c_y[1]), C_ar=float(c_y[2] + c_y[3]),
@@ -195,6 +208,21 @@ def predict(x, u, u_prev, v, mp: ModelParams, Ts: float, method: str = "zoh"):
     """One-step prediction x(k+1) from x(k), the new input u(k) and the previous u(k-1)."""
     Ad, Bd, dd = discrete_linear(x, u, u_prev, v, mp, Ts, method)
     return Ad @ np.asarray(x, dtype=float) + Bd @ np.asarray(u, dtype=float) + dd
+
+
+def kinematic_steer(x, v, mp: ModelParams):
+    """The steer angles in force, read from the state: delta_f = beta + alpha_f + l_f gamma/v,
+    delta_r = beta + alpha_r - l_r gamma/v (the kinematics of the slip angles).
+
+    Returns a 6-vector with the torque entries zero, so ``x - S_STEER @ kinematic_steer(x)``
+    is the state in the steer-free coordinates xi that the LQR-MPC predicts in.
+    """
+    x = np.asarray(x, dtype=float)
+    v = float(_speed(v, mp))
+    out = np.zeros(x.shape[:-1] + (N_U,))
+    out[..., 0] = x[..., 0] + x[..., 2] + mp.lf * x[..., 1] / v
+    out[..., 1] = x[..., 0] + x[..., 3] - mp.lr * x[..., 1] / v
+    return out
 
 
 def lateral_acceleration(x, v, mp: ModelParams):

@@ -4,15 +4,17 @@ From the driver's road-wheel steer delta_d, the speed v, the target speed
 v_ref and the road friction mu (docs/model.md, "Reference model"):
 
     gamma_r  = sat( v delta_d / (L (1 + K v^2)),  c_mu mu g / v )     (linear bicycle, friction bound)
-    alpha_fr = m v gamma_r l_r / (L C_f)                               (front axle force of steady turning)
-    alpha_rr = m v gamma_r l_f / (L C_r)
+    alpha_fr : the front axle's tyres give m v gamma_r l_r / L         (the force of steady turning)
+    alpha_rr : the rear axle's tyres give m v gamma_r l_f / L
     beta_r   = l_r gamma_r / v - alpha_rr                              (rear kinematics, no rear steer)
     F_x      = m k_v (v_ref - v) + F_aero(v)                           (speed holding)
     kappa_ri = (F_x / 4) / C_ki
 
 K is the understeer gradient of the model's own cornering stiffnesses
-(``ModelParams.understeer_gradient``) unless one is given.  Below the friction
-bound beta_r is the steady-state sideslip of the linear bicycle model.
+(``ModelParams.understeer_gradient``) unless one is given.  The slip angles come
+from inverting the Magic Formula at the steady-state wheel loads (default), or,
+with ``slip_angles='linear'``, from the cornering stiffnesses of eq. (6) -- then
+beta_r is exactly the steady-state sideslip of the linear bicycle model.
 """
 
 from __future__ import annotations
@@ -21,8 +23,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mmftc.params import G, VehicleParams
+from mmftc.params import G, TyreParams, VehicleParams
 from mmftc.vehicle.model import ModelParams
+from mmftc.vehicle.plant import quasi_static_loads
+from mmftc.vehicle.tyre import magic_formula, magic_formula_slope, peak_slip, slip_stiffness
 
 
 @dataclass(frozen=True)
@@ -37,12 +41,18 @@ class ReferenceConfig:
     """k_v of the speed-holding longitudinal demand, 1/s."""
     understeer_gradient: float | None = None
     """K, s²/m²; None takes it from the model's cornering stiffnesses."""
+    slip_angles: str = "tyre"
+    """How alpha_fr, alpha_rr are found from the axle forces of the steady turn: 'tyre' inverts the
+    Magic Formula at the steady-state loads (the slip angles the real tyres need), 'linear'
+    divides by the cornering stiffnesses of eq. (6)."""
 
     def __post_init__(self) -> None:
         if not (0.0 < self.friction_margin <= 1.0):
             raise ValueError(f"ReferenceConfig.friction_margin = {self.friction_margin!r} is not allowed: must be in (0, 1]")
         if self.sideslip not in ("bicycle", "zero"):
             raise ValueError(f"ReferenceConfig.sideslip = {self.sideslip!r} is not allowed: must be 'bicycle' or 'zero'")
+        if self.slip_angles not in ("tyre", "linear"):
+            raise ValueError(f"ReferenceConfig.slip_angles = {self.slip_angles!r} is not allowed: must be 'tyre' or 'linear'")
         if not (self.speed_gain >= 0.0):
             raise ValueError(f"ReferenceConfig.speed_gain = {self.speed_gain!r} is not allowed: must be >= 0")
 
@@ -58,9 +68,33 @@ def longitudinal_demand(v, v_ref, body: VehicleParams, gain: float = 1.0):
     return body.m * gain * (np.asarray(v_ref, dtype=float) - np.asarray(v, dtype=float)) + aero_drag(v, body)
 
 
+def axle_slip_angle(force, tyre: TyreParams, fz_pair, mu):
+    """The slip angle at which two tyres with loads ``fz_pair`` (..., 2) give ``force`` together.
+
+    Inverts the pure lateral Magic Formula by Newton's method from the linear guess; on the
+    concave rising branch the iterates approach from below.  Forces beyond the peak give the
+    peak slip angle.
+    """
+    lat = tyre.lateral
+    mu_lat = np.asarray(mu, dtype=float) * lat.D / tyre.mu
+    fz = np.asarray(fz_pair, dtype=float)
+    target = np.abs(np.asarray(force, dtype=float))
+    a_pk = np.min(peak_slip(lat, fz), axis=-1)
+    c0 = np.sum(slip_stiffness(lat, fz, mu_lat[..., None]), axis=-1)
+    a = np.minimum(target / np.maximum(c0, 1e-9), a_pk)
+    for _ in range(12):
+        f = np.sum(magic_formula(a[..., None], lat, fz, mu_lat[..., None]), axis=-1) - target
+        df = np.sum(magic_formula_slope(a[..., None], lat, fz, mu_lat[..., None]), axis=-1)
+        a = np.clip(a - f / np.maximum(df, 1e-9), 0.0, a_pk)
+    return np.sign(force) * a
+
+
 def reference(delta_d, v, v_ref, mu, mp: ModelParams, body: VehicleParams,
-              cfg: ReferenceConfig | None = None):
-    """R_r (shape (..., 8)) for the driver's road-wheel steer ``delta_d`` (rad)."""
+              cfg: ReferenceConfig | None = None, tyre: TyreParams | None = None):
+    """R_r (shape (..., 8)) for the driver's road-wheel steer ``delta_d`` (rad).
+
+    ``tyre`` is needed for ``slip_angles='tyre'`` (without it the linear reading is used).
+    """
     cfg = cfg or ReferenceConfig()
     delta_d = np.asarray(delta_d, dtype=float)
     v = np.maximum(np.asarray(v, dtype=float), mp.v_min)
@@ -68,8 +102,15 @@ def reference(delta_d, v, v_ref, mu, mp: ModelParams, body: VehicleParams,
     gamma_lin = v * delta_d / (mp.L * (1.0 + K * v * v))
     bound = cfg.friction_margin * np.asarray(mu, dtype=float) * G / v
     gamma_r = np.clip(gamma_lin, -bound, bound)
-    a_fr = mp.m * v * gamma_r * mp.lr / (mp.L * mp.C_af)
-    a_rr = mp.m * v * gamma_r * mp.lf / (mp.L * mp.C_ar)
+    f_front = mp.m * v * gamma_r * mp.lr / mp.L
+    f_rear = mp.m * v * gamma_r * mp.lf / mp.L
+    if cfg.slip_angles == "tyre" and tyre is not None:
+        fz = quasi_static_loads(0.0 * v, v * gamma_r, body)
+        a_fr = axle_slip_angle(f_front, tyre, fz[..., 0:2], mu)
+        a_rr = axle_slip_angle(f_rear, tyre, fz[..., 2:4], mu)
+    else:
+        a_fr = f_front / mp.C_af
+        a_rr = f_rear / mp.C_ar
     beta_r = mp.lr * gamma_r / v - a_rr if cfg.sideslip == "bicycle" else np.zeros_like(gamma_r)
     fx = longitudinal_demand(v, v_ref, body, cfg.speed_gain)
     out = np.empty(np.broadcast_shapes(delta_d.shape, v.shape) + (8,))

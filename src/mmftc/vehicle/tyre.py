@@ -66,6 +66,17 @@ def slip_stiffness(mf: MagicFormula, Fz, mu=None):
     return stiffness_factor(mf, Fz) * mf.C * mu * Fz
 
 
+def secant_stiffness(x, mf: MagicFormula, Fz, mu=None):
+    """F(x)/x: the stiffness of the line through the origin and the operating point.
+
+    At x = 0 it is the slope of eq. (4)/(6); elsewhere it makes ``F = C x`` exact at x.
+    """
+    x = np.asarray(x, dtype=float)
+    small = np.abs(x) < 1e-9
+    xs = np.where(small, 1e-9, x)
+    return np.where(small, slip_stiffness(mf, Fz, mu), magic_formula(xs, mf, Fz, mu) / xs)
+
+
 def peak_slip(mf: MagicFormula, Fz):
     """Slip at the force peak at load Fz (moves with the load-dependent B)."""
     return mf.peak_slip * mf.B / stiffness_factor(mf, Fz)

@@ -1,0 +1,110 @@
+"""The MPC-based observer of stuck faults (eqs. 19-21).
+
+The model predicts each output from the state one sample earlier and the input
+the actuators were asked for; a stuck fault shows as a persistent error between
+that prediction and the measurement.  Over the last ``horizon`` samples the observer finds the delivered input ``u_obs = u_d + Delta_u``
+that explains the measurements best,
+
+    min_{Delta_u}  sum_i || y(i+1) - y_hat(i+1 | x(i), u_d(i) + Delta_u) ||^2_S      (eqs. 19-20)
+
+(the paper's J_obs is the newest sample alone, the default ``horizon = 1``; a longer
+window assumes the offset constant over it)
+with sigma = 1 (loss of effectiveness ignored, as the paper says) and C = I, and
+reads the stuck offset as ``Delta_u_raw = u_obs - u_d`` (eq. 21).  The prediction
+is the LQR-MPC's own step model (``xi(i+1) = Phi xi(i) + B_xi w + g``,
+``y = xi + S w``), which is affine in the delivered input, so this is a small
+linear least-squares problem, solved in closed form on scaled variables with a
+tiny Tikhonov term.  Because xi(i) is taken from the measured state (the slip
+angles less the steer in force, read kinematically), the steer offset shows at
+once in the slip angles and the torque offset in the slip ratios.  A first-order
+filter, ``Delta_u_hat <- Delta_u_hat + a (Delta_u_raw - Delta_u_hat)``, keeps
+measurement noise out of the command.
+
+State is explicit and immutable: the filtered estimate, the completed
+equations of the window, and the sample waiting for its next measurement.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from mmftc.control.lqr_mpc import StepModel
+from mmftc.control.scaling import Scaling
+from mmftc.vehicle.model import S_STEER
+
+
+@dataclass(frozen=True)
+class ObserverConfig:
+    horizon: int = 1
+    """Samples in the least-squares window; 1 is the paper's J_obs = ||y_hat(k) - y(k)||_S exactly."""
+    S: float = 10.0
+    """Output weight (S = 10 I8 in Section 4.1), on scaled outputs."""
+    filter_gain: float = 0.5
+    """a of the first-order filter, in (0, 1]; 1 is no filtering."""
+    regularisation: float = 1e-6
+    """Tikhonov weight on the scaled estimate (keeps the problem well posed)."""
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.horizon, int) and self.horizon >= 1):
+            raise ValueError(f"ObserverConfig.horizon = {self.horizon!r} is not allowed: must be an integer >= 1")
+        if not (0.0 < self.filter_gain <= 1.0):
+            raise ValueError(f"ObserverConfig.filter_gain = {self.filter_gain!r} is not allowed: must be in (0, 1]")
+        for n in ("S", "regularisation"):
+            v = getattr(self, n)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"ObserverConfig.{n} = {v!r} is not allowed: must be > 0")
+
+
+@dataclass(frozen=True)
+class ObserverState:
+    delta_hat: np.ndarray
+    """The filtered estimate of the stuck offsets, per actuator (SI units)."""
+    delta_raw: np.ndarray
+    """The last unfiltered estimate (eq. 21)."""
+    equations: tuple = ()
+    """Completed window equations: (M_scaled, residual_scaled) pairs, newest last."""
+    pending: tuple | None = None
+    """(xi, step model, command) of the last sample, waiting for the next measurement."""
+
+
+class StuckFaultObserver:
+    """Estimates Delta_u from prediction errors; see the module docstring."""
+
+    def __init__(self, scaling: Scaling, u_max, config: ObserverConfig | None = None):
+        self.config = config or ObserverConfig()
+        self.scaling = scaling
+        self.u_max = np.asarray(u_max, dtype=float)
+
+    def initial_state(self) -> ObserverState:
+        return ObserverState(delta_hat=np.zeros(6), delta_raw=np.zeros(6))
+
+    def update(self, state: ObserverState, x) -> ObserverState:
+        """Take the new measurement x(k): complete the pending equation and re-estimate."""
+        if state.pending is None:
+            return state
+        cfg = self.config
+        sx = np.asarray(self.scaling.x_scale)
+        su = np.asarray(self.scaling.u_scale)
+        xi, m, u_d = state.pending
+        # y(k) = Phi xi + B_xi w + g + S w,  w = u_d + Delta
+        Mw = m.B_xi + S_STEER
+        resid = np.asarray(x, dtype=float) - (m.Phi @ xi + m.g + Mw @ u_d)
+        eq = (Mw * su[None, :] / sx[:, None], resid / sx)
+        eqs = (state.equations + (eq,))[-cfg.horizon:]
+        lhs = cfg.regularisation * np.eye(6)
+        rhs = np.zeros(6)
+        for Ms, rs in eqs:
+            lhs += cfg.S * Ms.T @ Ms
+            rhs += cfg.S * Ms.T @ rs
+        raw = np.linalg.solve(lhs, rhs) * su
+        raw = np.clip(raw, -self.u_max, self.u_max)
+        new = state.delta_hat + cfg.filter_gain * (raw - state.delta_hat)
+        return ObserverState(delta_hat=new, delta_raw=raw, equations=eqs, pending=None)
+
+    def record(self, state: ObserverState, xi, model: StepModel, u_cmd) -> ObserverState:
+        """Remember this sample (its xi, step model and the command sent) for the next update."""
+        return replace(state, pending=(np.asarray(xi, dtype=float).copy(), model,
+                                       np.asarray(u_cmd, dtype=float).copy()))

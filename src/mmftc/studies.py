@@ -1,0 +1,68 @@
+"""Small studies a command can regenerate: the controller set under each typical mode held.
+
+``mode_hold_study``: a steady left turn at 20 m/s (a 1.5 deg road-wheel step at 0.5 s),
+one typical mode switched on at ``onset`` and held to the end; every controller named
+runs the same scenario; metrics are computed over the samples from the onset on.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+from mmftc.control.base import make_controller
+from mmftc.sim.loop import simulate
+from mmftc.sim.metrics import compute_metrics
+from mmftc.sim.scenario import Scenario, parse_scenario
+
+
+def mode_hold_scenario(mode: int, speed: float = 20.0, steer_deg: float = 1.5, onset: float = 2.0,
+                       duration: float = 6.0, surface: str = "dry") -> Scenario:
+    modes = [{"start": 0.0, "mode": 8}]
+    if mode != 8:
+        modes.append({"start": onset, "mode": mode})
+    return parse_scenario({
+        "name": f"mode-{mode}-held",
+        "description": f"left turn at {speed:g} m/s, {steer_deg:g} deg step at 0.5 s, mode {mode} from {onset:g} s",
+        "Ts": 0.05, "duration": duration,
+        "vehicle": {"surface": surface},
+        "speed": {"initial": speed, "target": speed},
+        "steer": {"kind": "step", "angle_deg": steer_deg, "start": 0.5},
+        "modes": modes,
+    })
+
+
+def mode_hold_study(controllers: Sequence[str], modes: Sequence[int] = tuple(range(1, 9)),
+                    progress: Callable[[int, int], None] | None = None, **scenario_kw) -> list[dict]:
+    onset = scenario_kw.get("onset", 2.0)
+    rows = []
+    total = len(controllers) * len(modes)
+    done = 0
+    for mode in modes:
+        sc = mode_hold_scenario(mode, **scenario_kw)
+        for name in controllers:
+            traj = simulate(sc, make_controller(name, sc.vehicle, sc.Ts))
+            m = compute_metrics(traj, t_start=onset)
+            rows.append({"mode": mode, "controller": name, **m,
+                         "qp_fallbacks": int((traj["ctrl_status"] == 1).sum()),
+                         "max_abs_torque_cmd": float(max(abs(traj[f"u_T_{w}"]).max() for w in ("fl", "fr", "rl", "rr"))),
+                         "slack_max": float(traj["slack"].max()) if "slack" in traj else 0.0})
+            done += 1
+            if progress:
+                progress(done, total)
+    return rows
+
+
+def mode_hold_markdown(rows: list[dict], controllers: Sequence[str]) -> str:
+    by = {(r["mode"], r["controller"]): r for r in rows}
+    modes = sorted({r["mode"] for r in rows})
+    head = ("| mode | " + " | ".join(f"yaw-rate err max {c}" for c in controllers) + " | "
+            + " | ".join(f"yaw-rate err rms {c}" for c in controllers) + " | stable |")
+    sep = "|" + " --- |" * (1 + 2 * len(controllers) + 1)
+    lines = [head, sep]
+    for m in modes:
+        mx = " | ".join(f"{by[(m, c)]['yaw_rate_error_max']:.4f}" for c in controllers)
+        rm = " | ".join(f"{by[(m, c)]['yaw_rate_error_rms']:.4f}" for c in controllers)
+        st = "all" if all(by[(m, c)]["stable"] for c in controllers) else ", ".join(
+            c for c in controllers if not by[(m, c)]["stable"]) + " diverged"
+        lines.append(f"| {m} | {mx} | {rm} | {st} |")
+    return "\n".join(lines) + "\n"
