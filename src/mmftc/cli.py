@@ -4,6 +4,8 @@
     mmftc scenarios
     mmftc controllers
     mmftc vehicle [--preset NAME] [--surface NAME]
+    mmftc robustness [--speeds 10,20,30]
+    mmftc modes --out DIR [--controllers oracle,mpc,passive]
 
 A user mistake (an unknown name, a bad file, a value out of range) prints one
 line naming what is wrong and what is allowed, and exits with status 2.
@@ -132,6 +134,77 @@ def cmd_vehicle(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_robustness(args: argparse.Namespace) -> int:
+    from mmftc.control.robustness import RELATIVE_TOL, robustness_report
+    from mmftc.params import check_friction, vehicle_preset
+
+    veh = vehicle_preset(args.preset, args.surface)
+    mu = None if args.mu is None else check_friction(args.mu, "--mu")
+    speeds = _float_list(args.speeds, "--speeds", low=2.0, high=80.0)
+    rows = robustness_report(veh, Ts=0.05, speeds=speeds, mu=mu)
+    print("Robustness of each mode's LQR-MPC design (Section 3.3), Ts = 0.05 s, scaled coordinates")
+    print(f"{'mode':>4} {'speed':>6} {'mu':>5} {'phi min eig':>12} {'phi max eig':>12} "
+          f"{'rho(A_cl)':>10} {'max eig dV':>12}  robust")
+    ok = True
+    for r in rows:
+        ok &= r.robust
+        print(f"{r.mode:>4} {r.speed:>6.1f} {r.mu:>5.2f} {r.phi_min_eigenvalue:>12.3e} {r.phi_max_eigenvalue:>12.3e} "
+              f"{r.spectral_radius:>10.4f} {r.lyapunov_max_eigenvalue:>12.3e}  {'yes' if r.robust else 'NO'}")
+    print(f"(phi >= 0 and dV = A_cl' phi A_cl - phi <= 0 to within {RELATIVE_TOL:g} of phi's largest eigenvalue; "
+          "see docs/controllers.md)")
+    if args.json:
+        from mmftc.sim.trajectory import atomic_write_json
+        atomic_write_json(args.json, [dict(r.__dict__, robust=r.robust) for r in rows])
+    return 0 if ok else 1
+
+
+def cmd_modes(args: argparse.Namespace) -> int:
+    from mmftc.control.base import controller_names
+    from mmftc.errors import UnknownNameError
+    from mmftc.sim.trajectory import atomic_write_json, atomic_write_text
+    from mmftc.studies import mode_hold_markdown, mode_hold_study
+
+    names = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    for c in names:
+        if c not in controller_names():
+            raise UnknownNameError("controller", c, controller_names())
+    out = Path(args.out)
+    progress = None if args.quiet else _progress_bar("modes", )
+    rows = mode_hold_study(names, speed=args.speed, steer_deg=args.steer_deg, onset=args.onset,
+                           duration=args.duration, progress=progress)
+    md = mode_hold_markdown(rows, names)
+    header = (f"Each typical mode held from {args.onset:g} s on a left turn at {args.speed:g} m/s "
+              f"({args.steer_deg:g} deg road-wheel step at 0.5 s), {args.duration:g} s in all; "
+              f"yaw-rate errors |gamma - gamma_r| in rad/s over the samples from the onset on.\n\n")
+    atomic_write_text(out / "modes.md", header + md)
+    atomic_write_json(out / "modes.json", rows)
+    print(header + md)
+    print(f"wrote {out / 'modes.md'} and {out / 'modes.json'}")
+    return 0
+
+
+def _float_list(text: str, name: str, low: float, high: float) -> list[float]:
+    try:
+        vals = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise UserInputError(f"{name} = {text!r} is not allowed: must be numbers separated by commas") from None
+    if not vals or any(not (low <= v <= high) for v in vals):
+        raise UserInputError(f"{name} = {text!r} is not allowed: each must be in [{low:g}, {high:g}]")
+    return vals
+
+
+def _positive(name: str, low: float, high: float):
+    def conv(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} = {text!r}: must be a number") from None
+        if not (low <= v <= high):
+            raise argparse.ArgumentTypeError(f"{name} = {text!r}: must be in [{low:g}, {high:g}]")
+        return v
+    return conv
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="mmftc", description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -152,6 +225,25 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--preset", default="ddev-midsize")
     v.add_argument("--surface", default="dry", help="dry, wet, snow or ice")
     v.set_defaults(func=cmd_vehicle)
+
+    rb = sub.add_parser("robustness", help="Section 3.3's check of each mode's LQR-MPC design")
+    rb.add_argument("--speeds", default="10,20,30", help="design speeds, m/s, comma separated")
+    rb.add_argument("--mu", type=float, default=None, help="road friction (default: the surface's)")
+    rb.add_argument("--preset", default="ddev-midsize")
+    rb.add_argument("--surface", default="dry")
+    rb.add_argument("--json", default=None, help="also write the rows to this JSON file")
+    rb.set_defaults(func=cmd_robustness)
+
+    md = sub.add_parser("modes", help="each typical mode held on a left turn: controllers side by side")
+    md.add_argument("--out", "-o", required=True, help="output folder (modes.md, modes.json)")
+    md.add_argument("--controllers", default="oracle,mpc,passive", help="comma separated controller names")
+    md.add_argument("--speed", type=_positive("--speed", 5.0, 60.0), default=20.0, help="m/s")
+    md.add_argument("--steer-deg", type=_positive("--steer-deg", 0.0, 10.0), default=1.5,
+                    help="road-wheel step, degrees")
+    md.add_argument("--onset", type=_positive("--onset", 0.5, 100.0), default=2.0, help="mode onset, s")
+    md.add_argument("--duration", type=_positive("--duration", 1.0, 200.0), default=6.0, help="s")
+    md.add_argument("--quiet", "-q", action="store_true")
+    md.set_defaults(func=cmd_modes)
     return p
 
 

@@ -15,7 +15,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mmftc.control.lqr_mpc import LQRMPC, LQRDesign, MPCConfig, MPCResult, StepModel, design_lqr, step_model
+from mmftc.control.lqr_mpc import (LQRMPC, LQRDesign, MPCConfig, MPCResult, StepModel, design_lqr,
+                                   predict_free, step_model)
 from mmftc.control.observer import ObserverConfig, StuckFaultObserver
 from mmftc.control.scaling import Scaling
 from mmftc.faults import TYPICAL_MODES, TypicalMode
@@ -114,10 +115,11 @@ class ControllerBank:
 
     def solve(self, ctx: StepContext, modes: Iterable[int], delta_hat) -> dict[int, MPCResult]:
         out = {}
+        pred = predict_free(ctx.model, ctx.xi0, self.config.mpc.horizon)
         for n in modes:
             d = self.design(n, ctx.v, ctx.mu)
             out[n] = self.controllers[n].solve(ctx.model, d, ctx.xi0, ctx.ref, ctx.xi_ref,
-                                               ctx.steer_now, delta_hat)
+                                               ctx.steer_now, delta_hat, pred)
         return out
 
     def reset(self) -> None:

@@ -188,6 +188,36 @@ def design_lqr(model: StepModel, sigma, scaling: Scaling, mp: ModelParams, cfg: 
                      q_reduced=q, r=r, s_reduced=s)
 
 
+@dataclass(frozen=True)
+class Prediction:
+    """The free response and input maps over the horizon, in unscaled units (shared by modes).
+
+    x(j+1) = Ew[j] W + e0[j] and xi(rho) = Tw W + t0, with W = [w(0); ...; w(rho-1)] the
+    delivered inputs.
+    """
+
+    Ew: np.ndarray
+    e0: np.ndarray
+    Tw: np.ndarray
+    t0: np.ndarray
+
+
+def predict_free(model: StepModel, xi0, rho: int) -> Prediction:
+    n_u = 6 * rho
+    Ew = np.zeros((rho, 8, n_u))
+    e0 = np.zeros((rho, 8))
+    xiw = np.zeros((8, n_u))
+    xi = np.asarray(xi0, dtype=float).copy()
+    for j in range(rho):
+        xiw = model.Phi @ xiw
+        xiw[:, 6 * j:6 * j + 6] += model.B_xi
+        xi = model.Phi @ xi + model.g
+        Ew[j] = xiw
+        Ew[j][:, 6 * j:6 * j + 6] += S_STEER
+        e0[j] = xi
+    return Prediction(Ew=Ew, e0=e0, Tw=xiw, t0=xi)
+
+
 @dataclass
 class _Workspace:
     """Solver memory of one controller (DAQP model); not part of the control law's state."""
@@ -226,126 +256,108 @@ class LQRMPC:
         self._ws = _Workspace()
         self._sig = np.maximum(np.asarray(self.sigma, dtype=float), self.config.min_sigma)
         self._mask = np.asarray(self.offset_mask, dtype=bool)
+        self._build_static()
+
+    def _build_static(self) -> None:
+        """Everything of the QP that depends only on the configuration (built once)."""
+        cfg, lim, st = self.config, self.vehicle.limits, self.vehicle.stability
+        rho = cfg.horizon
+        sx = np.asarray(self.scaling.x_scale)
+        su = np.asarray(self.scaling.u_scale)
+        n_u = 6 * rho
+        n_slack = 2 * rho if cfg.soft_constraints else 0
+        k = {}
+        k["sx"], k["su"], k["rho"], k["n_u"], k["n_slack"] = sx, su, rho, n_u, n_slack
+        k["dbig"] = np.tile(self._sig * su, rho)
+        k["q"] = np.diag(cfg.Qy).copy()
+        k["Fblk"] = np.kron(np.eye(rho), cfg.Fm)
+        k["umax"] = np.asarray(lim.u_max)
+        k["usc"] = np.tile(su, rho)
+        k["step"] = np.asarray(lim.rate_max[:2]) * self.Ts
+        rate = k["step"] / self._sig[:2]
+        n = n_u + n_slack
+        R_ = np.zeros((2 * (rho - 1), n))
+        for j in range(1, rho):
+            for a in (0, 1):
+                R_[2 * (j - 1) + a, 6 * j + a] = su[a]
+                R_[2 * (j - 1) + a, 6 * (j - 1) + a] = -su[a]
+        k["R"], k["R_hi"], k["R_lo"] = R_, np.tile(rate, rho - 1), -np.tile(rate, rho - 1)
+        lims = np.r_[st.slip_angle_front, st.slip_angle_rear, np.full(4, st.slip_ratio)] / sx[2:]
+        k["lims"] = np.tile(lims, rho)
+        S_ = np.zeros((rho, 6, 2 * rho))
+        for j in range(rho):
+            S_[j, :2, 2 * j] = 1.0
+            S_[j, 2:, 2 * j + 1] = 1.0
+        k["S2"] = S_.reshape(6 * rho, 2 * rho)
+        k["Hslack"] = np.eye(n_slack) * 2.0 * cfg.slack_quadratic
+        k["fslack"] = np.full(n_slack, cfg.slack_linear)
+        k["inf_rows"] = np.full(6 * rho, _INF)
+        k["slack_hi"] = np.full(n_slack, _INF)
+        k["slack_lo"] = np.zeros(n_slack)
+        k["ref_scale"] = 1.0 / sx[2:]
+        self._k = k
 
     def offset(self, delta_hat) -> np.ndarray:
         """The part of the observer's estimate this mode uses."""
         return np.where(self._mask, np.asarray(delta_hat, dtype=float), 0.0)
 
-    def solve(self, model: StepModel, design: LQRDesign, xi0, ref, xi_ref, steer_now, delta_hat) -> MPCResult:
+    def solve(self, model: StepModel, design: LQRDesign, xi0, ref, xi_ref, steer_now, delta_hat,
+              prediction: "Prediction | None" = None) -> MPCResult:
         """One QP.  ``xi0``: the measured state in steer-free coordinates; ``ref``: R_r;
         ``xi_ref``: R_r in xi coordinates; ``steer_now``: the steer in force (delta_f, delta_r),
-        from which the rate limit counts; ``delta_hat``: the observer's offsets."""
-        cfg, lim = self.config, self.vehicle.limits
-        rho = cfg.horizon
-        sx = np.asarray(self.scaling.x_scale)
-        su = np.asarray(self.scaling.u_scale)
-        sig = self._sig
+        from which the rate limit counts; ``delta_hat``: the observer's offsets.
+        ``prediction`` (the same for every mode at one sample) is built if not given."""
+        k = self._k
+        cfg = self.config
+        rho, n_u, n_slack = k["rho"], k["n_u"], k["n_slack"]
+        sx, su, sig = k["sx"], k["su"], self._sig
         dhat = self.offset(delta_hat)
-        d = sig * su                                  # w = d * u_scaled + dhat
-        xi0 = np.asarray(xi0, dtype=float)
-
-        # prediction: xi_j = Axi[j] xi0 + sum_i Bw[j][i] w_i + h[j]
-        n_u = 6 * rho
-        Phi, Bxi, g = model.Phi, model.B_xi, model.g
-        pow_ = [np.eye(8)]
-        for _ in range(rho):
-            pow_.append(Phi @ pow_[-1])
-        Ew = np.zeros((rho, 8, n_u))        # x_{j+1} as a function of W (j = 0..rho-1)
-        e0 = np.zeros((rho, 8))
-        xiw = np.zeros((8, n_u))
-        xi = xi0.copy()
-        for j in range(rho):
-            xiw = Phi @ xiw
-            xiw[:, 6 * j:6 * j + 6] += Bxi
-            xi = Phi @ xi + g
-            Ew[j] = xiw
-            Ew[j][:, 6 * j:6 * j + 6] += S_STEER
-            e0[j] = xi
-        xi_terminal_w, xi_terminal_0 = xiw, xi
-        dbig = np.tile(d, rho)
+        pr = prediction if prediction is not None else predict_free(model, xi0, rho)
+        dbig = k["dbig"]                               # w = dbig * u_scaled + wconst
         wconst = np.tile(dhat, rho)
+        ref = np.asarray(ref, dtype=float)
 
-        # scaled tracking errors e_j = Eu[j] u_s + c_j
-        Eu = Ew / sx[None, :, None] * dbig[None, None, :]
-        c = (np.einsum("jkn,n->jk", Ew, wconst) + e0 - np.asarray(ref)[None, :]) / sx[None, :]
-        Tu = xi_terminal_w / sx[:, None] * dbig[None, :]
-        tc = (xi_terminal_w @ wconst + xi_terminal_0 - np.asarray(xi_ref)) / sx
-
-        Qy, F, P = cfg.Qy, cfg.Fm, design.P
-        H = np.kron(np.eye(rho), F)
-        f = np.zeros(n_u)
-        for j in range(rho):
-            QE = Qy @ Eu[j]
-            H += Eu[j].T @ QE
-            f += QE.T @ c[j]
-        PT = P @ Tu
-        H += Tu.T @ PT
-        f += PT.T @ tc
-        H = 2.0 * H
-        f = 2.0 * f
+        # scaled tracking errors e_j = Eu[j] u_s + c[j], terminal error Tu u_s + tc
+        Eu = pr.Ew * (dbig / sx[:, None])[None]        # (rho, 8, n_u)
+        c = (pr.Ew @ wconst + pr.e0 - ref) / sx
+        Tu = pr.Tw * (dbig / sx[:, None])
+        tc = (pr.Tw @ wconst + pr.t0 - np.asarray(xi_ref, dtype=float)) / sx
+        QE = Eu * k["q"][None, :, None]
+        PT = design.P @ Tu
+        H = 2.0 * (np.einsum("jkn,jkm->nm", Eu, QE) + Tu.T @ PT + k["Fblk"])
+        f = 2.0 * (np.einsum("jkn,jk->n", QE, c) + PT.T @ tc)
 
         # hard bounds on the scaled commands: command limits, delivered limits, steer rate
-        umax = np.asarray(lim.u_max)
-        lo = np.tile(-umax, rho)
-        hi = np.tile(umax, rho)
-        dl_lo = np.tile((-umax - dhat) / sig, rho)
-        dl_hi = np.tile((umax - dhat) / sig, rho)
-        lo, hi = np.maximum(lo, dl_lo), np.minimum(hi, dl_hi)
-        step = np.asarray(lim.rate_max[:2]) * self.Ts          # delivered steer change per sample
+        umax = k["umax"]
+        lo = np.tile(np.maximum(-umax, (-umax - dhat) / sig), rho)
+        hi = np.tile(np.minimum(umax, (umax - dhat) / sig), rho)
         steer_now = np.asarray(steer_now, dtype=float)[:2]
-        lo[:2] = np.maximum(lo[:2], (steer_now - step - dhat[:2]) / sig[:2])
-        hi[:2] = np.minimum(hi[:2], (steer_now + step - dhat[:2]) / sig[:2])
-        rate = step / sig[:2]                                   # in command units
+        lo[:2] = np.maximum(lo[:2], (steer_now - k["step"] - dhat[:2]) / sig[:2])
+        hi[:2] = np.minimum(hi[:2], (steer_now + k["step"] - dhat[:2]) / sig[:2])
         hi = np.maximum(hi, lo)                     # an offset beyond the limits: pin to the edge
-        lo_s, hi_s = lo / np.tile(su, rho), hi / np.tile(su, rho)
+        lo_s, hi_s = lo / k["usc"], hi / k["usc"]
 
-        rows, up, low = [], [], []
-        # steer rate between predicted moves
-        for j in range(1, rho):
-            for a in (0, 1):
-                r_ = np.zeros(n_u)
-                r_[6 * j + a] = su[a]
-                r_[6 * (j - 1) + a] = -su[a]
-                rows.append(r_)
-                up.append(rate[a])
-                low.append(-rate[a])
-        n_slack = 2 * rho if cfg.soft_constraints else 0
-        n = n_u + n_slack
-        A_rows = np.zeros((len(rows), n))
-        if rows:
-            A_rows[:, :n_u] = np.array(rows)
-        blocks = [A_rows]
-        bu, bl = list(up), list(low)
-        if cfg.soft_constraints:
-            st = self.vehicle.stability
-            limits = np.r_[st.slip_angle_front, st.slip_angle_rear, np.full(4, st.slip_ratio)] / sx[2:]
-            for j in range(rho):
-                Xs = Eu[j][2:]                       # scaled alpha_f, alpha_r, kappa x4 of x_{j+1}
-                xs0 = c[j][2:] + (np.asarray(ref)[2:] / sx[2:])
-                for i in range(6):
-                    k_slack = n_u + 2 * j + (0 if i < 2 else 1)
-                    row = np.zeros(n)
-                    row[:n_u] = Xs[i]
-                    r_hi = row.copy()
-                    r_hi[k_slack] = -1.0             # x - s <= lim
-                    r_lo = row.copy()
-                    r_lo[k_slack] = 1.0              # x + s >= -lim
-                    blocks.append(np.vstack([r_hi, r_lo]))
-                    bu += [limits[i] - xs0[i], _INF]
-                    bl += [-_INF, -limits[i] - xs0[i]]
-            Hs = np.zeros((n, n))
+        blocks, bu, bl = [k["R"]], [k["R_hi"]], [k["R_lo"]]
+        if n_slack:
+            Xs2 = Eu[:, 2:, :].reshape(6 * rho, n_u)            # alpha_f, alpha_r, kappa x4
+            x0f = (c[:, 2:] + ref[2:] * k["ref_scale"]).reshape(-1)   # their scaled value at u = 0
+            blocks.append(np.hstack([Xs2, -k["S2"]]))           # x - s <= lim
+            blocks.append(np.hstack([Xs2, k["S2"]]))            # x + s >= -lim
+            bu += [k["lims"] - x0f, k["inf_rows"]]
+            bl += [-k["inf_rows"], -k["lims"] - x0f]
+            Hs = np.zeros((n_u + n_slack, n_u + n_slack))
             Hs[:n_u, :n_u] = H
-            Hs[n_u:, n_u:] = np.eye(n_slack) * 2.0 * cfg.slack_quadratic
+            Hs[n_u:, n_u:] = k["Hslack"]
             H = Hs
-            f = np.r_[f, np.full(n_slack, cfg.slack_linear)]
-        Acon = np.vstack(blocks) if blocks else np.zeros((0, n))
-        b_hi = np.r_[hi_s, np.full(n_slack, _INF), np.asarray(bu, dtype=float)]
-        b_lo = np.r_[lo_s, np.zeros(n_slack), np.asarray(bl, dtype=float)]
+            f = np.concatenate([f, k["fslack"]])
+        Acon = np.vstack(blocks)
+        b_hi = np.concatenate([hi_s, k["slack_hi"], *bu])
+        b_lo = np.concatenate([lo_s, k["slack_lo"], *bl])
 
         z, status, iters = self._qp(H, f, Acon, b_hi, b_lo)
         if status != STATUS_OK:
             z_u = np.linalg.solve(H[:n_u, :n_u], -f[:n_u])
-            z = np.r_[np.clip(z_u, lo_s, hi_s), np.zeros(n_slack)]
+            z = np.concatenate([np.clip(z_u, lo_s, hi_s), np.zeros(n_slack)])
         u = z[:6] * su
         slack = float(np.max(z[n_u:])) if n_slack else 0.0
         return MPCResult(u=np.clip(u, lo[:6], hi[:6]), status=status, slack=max(slack, 0.0), iterations=iters)
