@@ -55,3 +55,22 @@ def test_listings(capsys):
     assert "left-turn-modes-20" in out and "step-steer-20" in out
     assert main(["controllers"]) == 0
     assert "passive" in capsys.readouterr().out
+
+
+def test_robustness_command(tmp_path, capsys):
+    assert main(["robustness", "--speeds", "20", "--json", str(tmp_path / "r.json")]) == 0
+    out = capsys.readouterr().out
+    assert out.count(" yes") == 8
+    rows = json.loads((tmp_path / "r.json").read_text())
+    assert len(rows) == 8 and all(r["robust"] for r in rows)
+    assert main(["robustness", "--speeds", "fast"]) == 2
+
+
+def test_modes_command(tmp_path, capsys):
+    assert main(["modes", "--out", str(tmp_path), "--controllers", "passive", "--onset", "1.0",
+                 "--duration", "2.0", "-q"]) == 0
+    rows = json.loads((tmp_path / "modes.json").read_text())
+    assert [r["mode"] for r in rows] == list(range(1, 9))
+    assert "| 8 |" in (tmp_path / "modes.md").read_text()
+    assert main(["modes", "--out", str(tmp_path), "--controllers", "orcale"]) == 2
+    assert "did you mean 'oracle'" in capsys.readouterr().err
