@@ -6,6 +6,8 @@
     mmftc vehicle [--preset NAME] [--surface NAME]
     mmftc robustness [--speeds 10,20,30]
     mmftc modes --out DIR [--controllers oracle,mpc,passive]
+    mmftc modeset --out FILE
+    mmftc recognition --out DIR [--modeset FILE]
 
 A user mistake (an unknown name, a bad file, a value out of range) prints one
 line naming what is wrong and what is allowed, and exits with status 2.
@@ -183,6 +185,53 @@ def cmd_modes(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_modeset(args: argparse.Namespace) -> int:
+    from mmftc.control.base import controller_names
+    from mmftc.errors import UnknownNameError
+    from mmftc.modeset import Calibration, build_modeset, write_modeset
+
+    if args.controller not in controller_names():
+        raise UnknownNameError("controller", args.controller, controller_names())
+    cal = Calibration(controller=args.controller, speed=args.speed, steer_deg=args.steer_deg)
+    progress = None if args.quiet else _progress_bar("modeset")
+    ms = build_modeset(cal, progress)
+    js, fis = write_modeset(ms, args.out)
+    print("Typical operating mode set (our Table 3): feature intervals per mode")
+    print(f"{'mode':>4}  {'dbeta (rad)':>24}  {'dalpha_f (rad)':>24}  {'kappa_fl':>24}")
+    for m, d in ms["intervals"].items():
+        print(f"{m:>4}  " + "  ".join(f"[{d[f][0]:>10.4g}, {d[f][1]:>10.4g}]" for f in ms["features"]))
+    print("levels:", "; ".join(f"{f}: " + ", ".join(f"{lv}={g}" for lv, g in ms["groups"][f].items())
+                               for f in ms["features"]))
+    print(f"wrote {js} and {fis}")
+    return 0
+
+
+def cmd_recognition(args: argparse.Namespace) -> int:
+    from mmftc.control.base import controller_names
+    from mmftc.errors import UnknownNameError
+    from mmftc.recognizer.recognizer import FuzzyRecognizer
+    from mmftc.sim.trajectory import atomic_write_json, atomic_write_text
+    from mmftc.studies import recognition_markdown, recognition_study
+
+    if args.controller not in controller_names():
+        raise UnknownNameError("controller", args.controller, controller_names())
+    rec = FuzzyRecognizer.from_modeset(args.modeset)
+    progress = None if args.quiet else _progress_bar("recognition")
+    res = recognition_study(rec, args.controller, settle=args.settle, progress=progress,
+                            speed=args.speed, steer_deg=args.steer_deg)
+    head = (f"Recognition with each typical mode held from 2 s (left turn at {args.speed:g} m/s, "
+            f"{args.steer_deg:g} deg step at 0.5 s, controller {args.controller}, mode set "
+            f"{args.modeset or 'shipped'}); samples from {2 + args.settle:g} s to 6 s; "
+            "rows: true mode, columns: argmax lambda.\n\n")
+    md = head + recognition_markdown(res)
+    out = Path(args.out)
+    atomic_write_text(out / "recognition.md", md)
+    atomic_write_json(out / "recognition.json", res)
+    print(md)
+    print(f"wrote {out / 'recognition.md'} and {out / 'recognition.json'}")
+    return 0
+
+
 def _float_list(text: str, name: str, low: float, high: float) -> list[float]:
     try:
         vals = [float(x) for x in text.split(",") if x.strip()]
@@ -244,6 +293,24 @@ def build_parser() -> argparse.ArgumentParser:
     md.add_argument("--duration", type=_positive("--duration", 1.0, 200.0), default=6.0, help="s")
     md.add_argument("--quiet", "-q", action="store_true")
     md.set_defaults(func=cmd_modes)
+
+    ms = sub.add_parser("modeset", help="measure the typical operating mode set and derive the recognizer")
+    ms.add_argument("--out", "-o", required=True, help="mode set JSON file (the .fis is written beside it)")
+    ms.add_argument("--controller", default="mpc", help="calibration controller")
+    ms.add_argument("--speed", type=_positive("--speed", 5.0, 60.0), default=20.0, help="m/s")
+    ms.add_argument("--steer-deg", type=_positive("--steer-deg", 0.1, 10.0), default=1.5)
+    ms.add_argument("--quiet", "-q", action="store_true")
+    ms.set_defaults(func=cmd_modeset)
+
+    rc = sub.add_parser("recognition", help="recognition accuracy and confusion matrix, each mode held")
+    rc.add_argument("--out", "-o", required=True, help="output folder (recognition.md, recognition.json)")
+    rc.add_argument("--modeset", default=None, help="mode set JSON (default: the shipped one)")
+    rc.add_argument("--controller", default="mpc")
+    rc.add_argument("--speed", type=_positive("--speed", 5.0, 60.0), default=20.0)
+    rc.add_argument("--steer-deg", type=_positive("--steer-deg", 0.1, 10.0), default=1.5)
+    rc.add_argument("--settle", type=_positive("--settle", 0.0, 3.0), default=0.5, help="s after the switch")
+    rc.add_argument("--quiet", "-q", action="store_true")
+    rc.set_defaults(func=cmd_recognition)
     return p
 
 

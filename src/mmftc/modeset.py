@@ -47,7 +47,7 @@ LEVELS = {"dbeta": ("S", "M", "B"), "dalpha_f": ("VS", "S", "M", "B", "VB"), "ka
 OUTPUT_LEVELS = ("VS", "MS", "S", "M", "B", "MB", "VB", "SB")
 MODES = tuple(range(1, 9))
 DECAY = 0.3
-OUTPUT_POINTS = 701   # multiples of 1/7 fall on the grid
+OUTPUT_POINTS = 141   # step 1/140: the output triangles' breakpoints (multiples of 1/7) fall on the grid
 FORMAT_VERSION = 1
 
 
@@ -156,7 +156,7 @@ def derive_membership(intervals: dict[int, dict[str, list[float]]]):
         span = float(hi.max() - min(lo.min(), 0.0))
         u_lo = _sig(min(0.0, float(lo.min()) - 0.1 * span))
         u_hi = _sig(float(hi.max()) + 0.5 * span)
-        min_w = 0.01 * (u_hi - u_lo)
+        min_w = 1e-3 * (u_hi - u_lo)
         trans = []
         for a, b in zip(g_modes, g_modes[1:]):
             right = max(intervals[m][feat][1] for m in a)

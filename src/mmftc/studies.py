@@ -66,3 +66,42 @@ def mode_hold_markdown(rows: list[dict], controllers: Sequence[str]) -> str:
             c for c in controllers if not by[(m, c)]["stable"]) + " diverged"
         lines.append(f"| {m} | {mx} | {rm} | {st} |")
     return "\n".join(lines) + "\n"
+
+
+def recognition_study(recognizer, controller: str = "mpc", modes: Sequence[int] = tuple(range(1, 9)),
+                      settle: float = 0.5, progress: Callable[[int, int], None] | None = None,
+                      **scenario_kw) -> dict:
+    """Each mode held after a switch, run with ``controller``; the recognizer reads every sample
+    (it does not steer).  Returns the confusion matrix (true mode x argmax lambda) over the
+    samples from ``onset + settle`` on, and the share right per mode."""
+    import numpy as np
+
+    from mmftc.modeset import trajectory_features
+
+    onset = scenario_kw.get("onset", 2.0)
+    conf = np.zeros((8, 8), dtype=int)
+    for n, mode in enumerate(modes):
+        sc = mode_hold_scenario(mode, **scenario_kw)
+        traj = simulate(sc, make_controller(controller, sc.vehicle, sc.Ts))
+        f = trajectory_features(traj)[traj["t"] >= onset + settle - 1e-9]
+        got = recognizer.weights(f).argmax(axis=1) + 1
+        for g in got:
+            conf[mode - 1, g - 1] += 1
+        if progress:
+            progress(n + 1, len(modes))
+    rows = conf.sum(axis=1)
+    per_mode = {int(m): (float(conf[m - 1, m - 1] / rows[m - 1]) if rows[m - 1] else None) for m in modes}
+    return {"controller": controller, "settle": settle, "scenario": dict(scenario_kw),
+            "confusion": conf.tolist(), "accuracy_per_mode": per_mode,
+            "accuracy": float(np.trace(conf) / conf.sum())}
+
+
+def recognition_markdown(res: dict) -> str:
+    conf = res["confusion"]
+    lines = ["| true \\ recognised | " + " | ".join(str(m) for m in range(1, 9)) + " | share right |",
+             "|" + " --- |" * 10]
+    for m in range(1, 9):
+        acc = res["accuracy_per_mode"].get(m)
+        lines.append(f"| {m} | " + " | ".join(str(v) for v in conf[m - 1]) + f" | {'' if acc is None else f'{acc:.2f}'} |")
+    lines.append(f"\nOverall: {res['accuracy']:.3f} of the samples.")
+    return "\n".join(lines) + "\n"

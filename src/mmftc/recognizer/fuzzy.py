@@ -165,6 +165,29 @@ class FIS:
             self._cache[key] = (u, mfs)
         return self._cache[key]
 
+    def _output_groups(self):
+        """Outputs that share a range and membership functions, evaluated together."""
+        if "groups" not in self._cache:
+            _, cons, _, _ = self._tables()
+            if (cons < 0).any():
+                raise ValueError("negated consequents are not supported")
+            sig: dict = {}
+            for o, v in enumerate(self.outputs):
+                sig.setdefault((v.range, v.terms), []).append(o)
+            groups = []
+            for (rng, terms), outs in sig.items():
+                u, mfs = self._universe(outs[0])
+                T = len(terms)
+                sel = np.zeros((len(self.rules), len(outs), T))
+                for k, o in enumerate(outs):
+                    for r in range(len(self.rules)):
+                        if cons[r, o] > 0:
+                            sel[r, k, cons[r, o] - 1] = 1.0
+                used = sel.max(axis=0) > 0                                   # (O_g, T)
+                groups.append((outs, (u, mfs, sel, used)))
+            self._cache["groups"] = groups
+        return self._cache["groups"]
+
     def _tables(self):
         if "rules" not in self._cache:
             ante = np.array([r.antecedent for r in self.rules], dtype=int).reshape(len(self.rules), len(self.inputs))
@@ -206,25 +229,20 @@ class FIS:
 
         out = np.empty((B, len(self.outputs)))
         fired = np.zeros((B, len(self.outputs)), dtype=bool)
-        for o, var in enumerate(self.outputs):
-            u, mfs = self._universe(o)
-            T = mfs.shape[0]
-            col = cons[:, o]
-            cuts = np.zeros((B, T))
-            used_term = np.zeros(T, dtype=bool)
-            for t in range(T):
-                r_pos = col == t + 1
-                if r_pos.any():
-                    used_term[t] = True
-                    cuts[:, t] = firing[:, r_pos].max(axis=1)
-            if (col < 0).any():
-                raise ValueError("negated consequents are not supported")
-            area, moment = (_polyline(u, mfs, cuts, used_term) if self.centroid == "polyline"
-                            else _discrete(u, mfs, cuts))
+        for group, (u, mfs, sel, used) in self._output_groups():
+            # cuts[b, o, t]: max firing of the rules that give output o term t (0 if none)
+            c = (firing[:, :, None, None] * sel[None]).max(axis=1)          # (B, O_g, T)
+            O_g, T = c.shape[1], c.shape[2]
+            flat = c.reshape(B * O_g, T)
+            used_rows = np.broadcast_to(used[None], (B, O_g, T)).reshape(B * O_g, T)
+            area, moment = (_polyline(u, mfs, flat, used_rows) if self.centroid == "polyline"
+                            else _discrete(u, mfs, flat))
+            area, moment = area.reshape(B, O_g), moment.reshape(B, O_g)
             ok = area > 1e-300
-            fired[:, o] = ok
-            mid = 0.5 * (var.range[0] + var.range[1])
-            out[:, o] = np.where(ok, moment / np.where(ok, area, 1.0), mid)
+            lo, hi = self.outputs[group[0]].range
+            val = np.where(ok, moment / np.where(ok, area, 1.0), 0.5 * (lo + hi))
+            out[:, group] = val
+            fired[:, group] = ok
         if single:
             return FISResult(out[0], fired[0], firing[0])
         return FISResult(out, fired, firing)
@@ -329,20 +347,23 @@ def _discrete(u, mfs, cuts):
 
 
 def _polyline(u, mfs, cuts, used):
-    """Exact integral of the piecewise-linear aggregate through the grid and the cut points."""
+    """Exact integral of the piecewise-linear aggregate through the grid and the cut points.
+
+    ``cuts`` (B, T) activation levels, ``used`` (B, T) which terms some rule gives (scikit-fuzzy
+    inserts cut points only for those)."""
     agg = np.max(np.minimum(cuts[:, :, None], mfs[None]), axis=1)          # (B, N)
     a_seg, m_seg = _seg(u[:-1], u[1:], agg[:, :-1], agg[:, 1:])           # (B, N-1)
     area, moment = a_seg.sum(axis=1), m_seg.sum(axis=1)
     # cut crossings: where a used term's sampled MF passes its activation level inside a cell
-    y = cuts[:, used, None]                                              # (B, Tu, 1)
-    mu = mfs[None, used, :]                                              # (1, Tu, N)
+    y = cuts[:, :, None]                                                 # (B, T, 1)
+    mu = mfs[None]                                                       # (1, T, N)
     above = np.where(y == 0.0, mu > y, mu >= y)
-    cross = above[:, :, 1:] != above[:, :, :-1]                          # (B, Tu, N-1)
+    cross = (above[:, :, 1:] != above[:, :, :-1]) & used[:, :, None]     # (B, T, N-1)
     if not cross.any():
         return area, moment
     b, t, i = np.nonzero(cross)
-    m1, m2 = mu[0, t, i], mu[0, t, i + 1]
-    xs = u[i] + (y[b, t, 0] - m1) * (u[i + 1] - u[i]) / (m2 - m1)
+    m1, m2 = mfs[t, i], mfs[t, i + 1]
+    xs = u[i] + (cuts[b, t] - m1) * (u[i + 1] - u[i]) / (m2 - m1)
     # group the crossings by cell (b, i); refine each such cell once
     key = b * (len(u) - 1) + i
     order = np.argsort(key, kind="stable")
@@ -358,12 +379,11 @@ def _polyline(u, mfs, cuts, used):
     inner = np.repeat(u[ci + 1][:, None], K, axis=1)                     # pad with the right end
     inner[np.repeat(np.arange(nc), counts), rank] = xs
     pts[:, 1:-1] = np.sort(inner, axis=1)
-    # aggregate at the refined points: max over used terms of min(cut, linear MF in the cell)
+    # aggregate at the refined points: max over terms of min(cut, linear MF in the cell)
     frac = (pts - u[ci][:, None]) / (u[ci + 1] - u[ci])[:, None]          # (nc, K+2)
     mlo, mhi = mfs[:, ci].T, mfs[:, ci + 1].T                             # (nc, T)
     vals = mlo[:, :, None] + frac[:, None, :] * (mhi - mlo)[:, :, None]   # (nc, T, K+2)
-    vals = np.minimum(cuts[cb][:, :, None], vals)
-    vals = np.where(used[None, :, None], vals, 0.0).max(axis=1)           # (nc, K+2)
+    vals = np.minimum(cuts[cb][:, :, None], vals).max(axis=1)             # (nc, K+2)
     ra, rm = _seg(pts[:, :-1], pts[:, 1:], vals[:, :-1], vals[:, 1:])
     np.add.at(area, cb, ra.sum(axis=1) - a_seg[cb, ci])
     np.add.at(moment, cb, rm.sum(axis=1) - m_seg[cb, ci])

@@ -1,4 +1,11 @@
-"""Build the same fuzzy system in scikit-fuzzy (a test and benchmark dependency only)."""
+"""The same fuzzy system in scikit-fuzzy, for the agreement tests and the speed benchmark.
+
+scikit-fuzzy is a test/benchmark extra (``pip install -e .[test]``), never a run-time
+dependency; its 0.5.0 wheel declares no dependencies, so the extra also names networkx.
+Every input breakpoint is put on scikit-fuzzy's input universe (it interpolates
+membership functions linearly between universe points), and the output universe is
+the FIS's own sample grid, so both compute the same aggregate.
+"""
 
 import numpy as np
 
