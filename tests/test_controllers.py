@@ -116,6 +116,6 @@ def test_soft_limits_that_cannot_hold_use_slack_and_never_make_the_qp_infeasible
 def test_hard_switch_with_the_given_signal_is_the_oracle():
     sc = mode_hold_scenario(6, onset=1.0, duration=2.0)
     a = simulate(sc, make_controller("oracle", sc.vehicle, sc.Ts))
-    b = simulate(sc, make_controller("hard-switch", sc.vehicle, sc.Ts))
+    b = simulate(sc, make_controller("hard-switch-oracle", sc.vehicle, sc.Ts))
     np.testing.assert_allclose(a["u_T_fl"], b["u_T_fl"], rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(a["u_delta_f"], b["u_delta_f"], rtol=1e-9, atol=1e-12)

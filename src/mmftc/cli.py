@@ -1,5 +1,6 @@
 """The command line: a thin layer over the library.
 
+    mmftc paper --out DIR
     mmftc run SCENARIO --controller NAME --out DIR
     mmftc scenarios
     mmftc controllers
@@ -73,6 +74,33 @@ def cmd_run(args: argparse.Namespace) -> int:
           f"slip ratio max {metrics['slip_ratio_max']:.4g}")
     for p in written:
         print(f"  wrote {p}")
+    return 0
+
+
+def cmd_paper(args: argparse.Namespace) -> int:
+    from mmftc.control.base import controller_names
+    from mmftc.errors import UnknownNameError
+    from mmftc.paper import CONTROLLERS, TESTS, run_paper
+
+    names = [c.strip() for c in args.controllers.split(",")] if args.controllers else list(CONTROLLERS)
+    for c in names:
+        if c not in controller_names():
+            raise UnknownNameError("controller", c, controller_names())
+    bars: dict = {}
+
+    def progress(label, done, total):
+        if label not in bars:
+            bars[label] = _progress_bar(label)
+        bars[label](done, total)
+
+    summary = run_paper(args.out, names, TESTS, steps=args.steps, progress=None if args.quiet else progress)
+    out = Path(args.out)
+    for test, by in summary["tests"].items():
+        print(f"{test}: " + "; ".join(
+            f"{c} yaw err max {m['yaw_rate_error_max']:.4f}, mode acc "
+            f"{'-' if m['mode_accuracy'] is None else format(m['mode_accuracy'], '.2f')}"
+            f"{'' if m['stable'] else ', DIVERGED'}" for c, m in by.items()))
+    print(f"wrote {out / 'summary.json'}, {out / 'report.md'}, {out / 'figures'}/, {out / 'trajectories'}/")
     return 0
 
 
@@ -265,6 +293,13 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-figure", action="store_true", help="skip the figure")
     r.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_run)
+
+    pp = sub.add_parser("paper", help="reproduce the paper's Tests 1 and 2 with every controller")
+    pp.add_argument("--out", "-o", required=True, help="output folder")
+    pp.add_argument("--controllers", default=None, help="comma separated (default: all of the report)")
+    pp.add_argument("--steps", type=int, default=None, help="shorten each test to this many samples")
+    pp.add_argument("--quiet", "-q", action="store_true")
+    pp.set_defaults(func=cmd_paper)
 
     s = sub.add_parser("scenarios", help="list the shipped scenarios")
     s.set_defaults(func=cmd_scenarios)

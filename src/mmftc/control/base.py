@@ -125,4 +125,4 @@ def make_controller(name: str, vehicle: Vehicle, Ts: float) -> Controller:
 
 def _load_builtins() -> None:
     # importing registers them; kept lazy so base has no import cycle
-    from mmftc.control import baselines  # noqa: F401
+    from mmftc.control import baselines, mmftcs  # noqa: F401

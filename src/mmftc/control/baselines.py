@@ -91,6 +91,9 @@ class _BankController:
         self.state = BankControllerState(
             observer=self.bank.observer.initial_state() if self.uses_observer else None)
 
+    def observe(self, obs: Observation, observer_state) -> None:
+        """Hook run after the observer update and before the QPs (recognisers use it)."""
+
     def select(self, obs: Observation) -> list[int]:
         raise NotImplementedError
 
@@ -107,6 +110,7 @@ class _BankController:
         if ost is not None:
             ost = self.bank.observer.update(ost, obs.x)
         dhat = ost.delta_hat if ost is not None else np.zeros(6)
+        self.observe(obs, ost)
         results = self.bank.solve(ctx, self.select(obs), dhat)
         u, status, info = self.combine(obs, results)
         if ost is not None:
@@ -170,6 +174,8 @@ def _oracle(vehicle: Vehicle, Ts: float) -> OracleController:
     return OracleController(vehicle, Ts)
 
 
-@register_controller("hard-switch", "the bank with one mode chosen, not blended (mode from the given signal until a recognizer exists)")
+@register_controller("hard-switch-oracle", "the bank with one mode chosen from the given (true) mode signal, switched hard")
 def _hard(vehicle: Vehicle, Ts: float) -> HardSwitchController:
-    return HardSwitchController(vehicle, Ts)
+    c = HardSwitchController(vehicle, Ts)
+    c.name = "hard-switch-oracle"
+    return c

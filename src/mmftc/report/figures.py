@@ -89,3 +89,85 @@ def plot_run(traj: Trajectory, path: str | os.PathLike, title: str | None = None
     plt.close(fig)
     os.replace(tmp, path)
     return path
+
+
+MODE_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:gray")
+
+
+def plot_paper(traj: Trajectory, path: str | os.PathLike, title: str | None = None) -> Path:
+    """A figure like the paper's Figs. 7-10, from the record only: lambda_t with the true mode,
+    gamma and its reference, the slip angles and theirs, the four slip ratios, the four wheel
+    torques and the two steer angles, with the stable ranges drawn."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    t = traj["t"]
+    k = traj["k"]
+    m = traj.meta
+    fig, axs = plt.subplots(3, 2, figsize=(12, 9), sharex=True, constrained_layout=True)
+
+    ax = axs[0, 0]
+    if "lambda_1" in traj:
+        for i in range(1, 9):
+            ax.plot(k, traj[f"lambda_{i}"], color=MODE_COLOURS[i - 1], lw=1.2, label=f"$\\lambda_{i}$")
+        ax.set_ylim(-0.05, 1.05)
+        ax.set_ylabel(r"weights $\lambda_t$")
+        tm = traj["true_mode"].astype(int)
+        for i in range(1, 9):   # the true mode as a band at the top
+            sel = tm == i
+            if sel.any():
+                ax.fill_between(k, 1.0, 1.05, where=sel, color=MODE_COLOURS[i - 1], step="mid", lw=0)
+        ax.legend(loc="center left", fontsize=7, ncol=2, title="band: true mode", title_fontsize=7)
+    else:
+        ax.step(k, traj["true_mode"], where="post", color="k")
+        ax.set_ylabel("true mode (no recognizer)")
+        ax.set_ylim(0.5, 8.5)
+
+    ax = axs[0, 1]
+    ax.plot(k, traj["gamma"], label=r"$\gamma$")
+    ax.plot(k, traj["gamma_r"], "k--", lw=1, label=r"$\gamma_r$")
+    ax.set_ylabel("yaw rate (rad/s)")
+    ax.legend(loc="best", fontsize=8)
+
+    ax = axs[1, 0]
+    ax.plot(k, traj["alpha_f"], label=r"$\alpha_f$")
+    ax.plot(k, traj["alpha_fr"], "--", lw=1, label=r"$\alpha_{fr}$")
+    ax.plot(k, traj["alpha_r"], label=r"$\alpha_r$")
+    ax.plot(k, traj["alpha_rr"], "--", lw=1, label=r"$\alpha_{rr}$")
+    _band(ax, m.get("slip_angle_front_limit"))
+    ax.set_ylabel("slip angle (rad)")
+    ax.legend(loc="best", fontsize=8, ncol=2)
+
+    ax = axs[1, 1]
+    for w in WHEELS:
+        ax.plot(k, traj[f"kappa_{w}"], label=rf"$\kappa_{{{w}}}$")
+    _band(ax, m.get("slip_ratio_limit"))
+    ax.set_ylabel("slip ratio (-)")
+    ax.legend(loc="best", fontsize=8, ncol=2)
+
+    ax = axs[2, 0]
+    for w in WHEELS:
+        ax.plot(k, traj[f"u_T_{w}"], label=f"$T_{{{w}}}$")
+    _band(ax, m.get("torque_max"))
+    ax.set_ylabel("wheel torque, commanded (N·m)")
+    ax.set_xlabel("sampling point k")
+    ax.legend(loc="best", fontsize=8, ncol=2)
+
+    ax = axs[2, 1]
+    ax.plot(k, np.degrees(traj["u_delta_f"]), label=r"$\delta_f$")
+    ax.plot(k, np.degrees(traj["u_delta_r"]), label=r"$\delta_r$")
+    ax.plot(k, np.degrees(traj["delta_driver"]), "k--", lw=1, label="driver")
+    ax.set_ylabel("road-wheel steer, commanded (deg)")
+    ax.set_xlabel("sampling point k")
+    ax.legend(loc="best", fontsize=8)
+
+    Ts = float(m.get("Ts", 0.05))
+    for a in axs.flat:
+        for ts in m.get("mode_switch_times", []) or []:
+            a.axvline(ts / Ts, color="0.6", lw=0.8, ls=":")
+        a.grid(alpha=0.3)
+    fig.suptitle(title or f"{m.get('scenario', '')} — {m.get('controller', '')}")
+    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
+    fig.savefig(tmp, dpi=100)
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path

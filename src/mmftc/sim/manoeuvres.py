@@ -36,19 +36,26 @@ class Step:
 
 @dataclass(frozen=True)
 class Sine:
-    """``offset + angle sin(2 pi f (t - start))`` from ``start``, for ``cycles`` periods (None: forever)."""
+    """``offset + angle sin(2 pi f (t - start))`` from ``start``, for ``cycles`` periods (None: forever).
+
+    Zero before ``start``; the offset ramps in linearly over ``rise_time`` from ``start``, and is
+    held after the last cycle."""
 
     angle: float
     frequency: float
     start: float = 0.0
     cycles: float | None = None
     offset: float = 0.0
+    rise_time: float = 0.0
 
     def __call__(self, t: float) -> float:
         tau = t - self.start
-        if tau < 0 or (self.cycles is not None and tau * self.frequency > self.cycles):
-            return self.offset
-        return self.offset + self.angle * math.sin(2.0 * math.pi * self.frequency * tau)
+        if tau < 0:
+            return 0.0
+        off = self.offset if self.rise_time <= 0 or tau >= self.rise_time else self.offset * tau / self.rise_time
+        if self.cycles is not None and tau * self.frequency > self.cycles:
+            return off
+        return off + self.angle * math.sin(2.0 * math.pi * self.frequency * tau)
 
 
 @dataclass(frozen=True)

@@ -89,3 +89,23 @@ def detection_delay(true: np.ndarray, rec: np.ndarray, Ts: float) -> float | Non
         hit = np.nonzero(rec[i:end] == true[i])[0]
         delays.append((hit[0] if hit.size else end - i) * Ts)
     return float(np.mean(delays))
+
+
+def switching_jumps(traj: Trajectory, window_s: float = 1.0) -> dict:
+    """Smoothness at the mode switches: the largest change between consecutive samples of any
+    commanded wheel torque (N·m) and of any commanded steer angle (rad) within ``window_s``
+    after each true-mode switch.  None if the run has no switch."""
+    true = traj["true_mode"]
+    t = traj["t"]
+    switches = [t[i] for i in range(1, len(true)) if true[i] != true[i - 1]]
+    if not switches:
+        return {"torque_jump_at_switch_max": None, "steer_jump_at_switch_max": None}
+    T = traj.matrix([f"u_T_{w}" for w in WHEELS])
+    D = traj.matrix(["u_delta_f", "u_delta_r"])
+    dT = np.abs(np.diff(T, axis=0)).max(axis=1)
+    dD = np.abs(np.diff(D, axis=0)).max(axis=1)
+    tt = t[1:]
+    sel = np.zeros(len(tt), dtype=bool)
+    for ts in switches:
+        sel |= (tt >= ts - 1e-9) & (tt < ts + window_s - 1e-9)
+    return {"torque_jump_at_switch_max": float(dT[sel].max()), "steer_jump_at_switch_max": float(dD[sel].max())}

@@ -96,7 +96,7 @@ class SteerSpec(_Spec):
     kind: Literal["constant", "step", "sine", "table"] = "constant"
     angle_deg: float = Field(0.0, ge=-90.0, le=90.0, description="amplitude, degrees")
     start: float = Field(0.0, ge=0.0, description="s")
-    rise_time: float = Field(0.15, ge=0.0, description="step ramp time, s")
+    rise_time: float = Field(0.15, ge=0.0, description="ramp time of a step, or of a sine's offset, s")
     frequency: float | None = Field(None, gt=0.0, le=20.0, description="sine frequency, Hz")
     cycles: float | None = Field(None, gt=0.0)
     offset_deg: float = Field(0.0, ge=-90.0, le=90.0)
@@ -211,7 +211,8 @@ def _build_steer(s: SteerSpec, steering_ratio: float):
     if s.kind == "step":
         return manoeuvres.Step(s.angle_deg * scale, s.start, s.rise_time)
     if s.kind == "sine":
-        return manoeuvres.Sine(s.angle_deg * scale, s.frequency, s.start, s.cycles, s.offset_deg * scale)
+        return manoeuvres.Sine(s.angle_deg * scale, s.frequency, s.start, s.cycles, s.offset_deg * scale,
+                               s.rise_time)
     return manoeuvres.Table(tuple(t for t, _ in s.table), tuple(a * scale for _, a in s.table))
 
 

@@ -1,0 +1,130 @@
+"""The paper's Section 4 reproduced: Tests 1 and 2 with every controller, side by side.
+
+``run_paper(out)`` runs the shipped scenarios ``test1`` and ``test2`` (their files say how
+the lost Table 5 is read) with each controller and writes
+
+    out/summary.json                 the contract metrics (DESIGN.md section 4), exactly those keys
+    out/extra.json                   switching smoothness and the metrics from the first switch on
+    out/report.md                    the tables, the paper's numbers beside ours, the figures
+    out/trajectories/TEST_CTRL.csv   one trajectory per run
+    out/figures/TEST_CTRL.png        figures like the paper's Figs. 7-10
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from mmftc.control.base import make_controller
+from mmftc.report.figures import plot_paper
+from mmftc.sim.loop import simulate
+from mmftc.sim.metrics import METRIC_KEYS, compute_metrics, switching_jumps
+from mmftc.sim.scenario import load_scenario
+from mmftc.sim.trajectory import atomic_write_json, atomic_write_text
+
+TESTS = ("test1", "test2")
+CONTROLLERS = ("mmftcs", "mpc", "hard-switch", "oracle", "passive", "mmftcs-fuzzy")
+
+# What the paper reports (Section 4.2, 4.3), for the report's side-by-side columns.
+PAPER_REPORTS = {
+    "test1": {"mmftcs": {"yaw_rate_error_max": "< 0.002", "alpha_f_error_max": "< 0.005"},
+              "mpc": {"yaw_rate_error_max": "about 0.05", "alpha_f_error_max": "about 0.015"}},
+    "test2": {"mmftcs": {"yaw_rate_error_max": "< 0.001", "alpha_f_error_max": "< 0.002"},
+              "mpc": {"yaw_rate_error_max": "not given", "alpha_f_error_max": "about 0.015"}},
+}
+
+
+def run_paper(out, controllers: Sequence[str] = CONTROLLERS, tests: Sequence[str] = TESTS,
+              steps: int | None = None, figures: bool = True,
+              progress: Callable[[str, int, int], None] | None = None) -> dict:
+    """Run and write everything; ``steps`` shortens every test (for quick checks)."""
+    out = Path(out)
+    summary: dict = {"tests": {}}
+    extra: dict = {"tests": {}}
+    total = len(tests) * len(controllers)
+    n = 0
+    for test in tests:
+        sc = load_scenario(test)
+        if steps is not None:
+            sc = type(sc)(spec=sc.spec.model_copy(update={"steps": min(steps, sc.n_steps)}),
+                          vehicle=sc.vehicle, steer=sc.steer, faults=sc.faults, source=sc.source)
+        summary["tests"][test] = {}
+        extra["tests"][test] = {}
+        first_switch = sc.faults.modes.switch_times[0] if sc.faults.modes else 0.0
+        for name in controllers:
+            ctrl = make_controller(name, sc.vehicle, sc.Ts)
+            cb = None
+            if progress is not None:
+                label = f"{test} {name} ({n + 1}/{total})"
+                cb = lambda d, tot, label=label: progress(label, d, tot)  # noqa: E731
+            traj = simulate(sc, ctrl, progress=cb)
+            traj.to_csv(out / "trajectories" / f"{test}_{name}.csv")
+            m = compute_metrics(traj)
+            summary["tests"][test][name] = {k: m[k] for k in METRIC_KEYS}
+            after = compute_metrics(traj, t_start=first_switch)
+            extra["tests"][test][name] = {**switching_jumps(traj),
+                                          "from_first_switch": {k: after[k] for k in METRIC_KEYS},
+                                          "qp_fallbacks": int((traj["ctrl_status"] == 1).sum())}
+            if figures:
+                plot_paper(traj, out / "figures" / f"{test}_{name}.png",
+                           title=f"{test}: {name} ({sc.description.split(':')[0]})")
+            n += 1
+    atomic_write_json(out / "summary.json", summary)
+    atomic_write_json(out / "extra.json", extra)
+    atomic_write_text(out / "report.md", report_markdown(summary, extra, controllers, tests, figures))
+    return summary
+
+
+def _fmt(v, digits=4):
+    if v is None:
+        return "–"
+    if isinstance(v, bool):
+        return "yes" if v else "NO"
+    return f"{v:.{digits}g}"
+
+
+def report_markdown(summary: dict, extra: dict, controllers, tests, figures: bool = True) -> str:
+    rows_spec = [("yaw_rate_error_max", "yaw-rate error max (rad/s)"),
+                 ("yaw_rate_error_rms", "yaw-rate error RMS (rad/s)"),
+                 ("alpha_f_error_max", "α_f error max (rad)"),
+                 ("sideslip_max", "sideslip max (rad)"),
+                 ("slip_ratio_max", "slip ratio max"),
+                 ("slip_ratio_violation_s", "slip ratio outside stable range (s)"),
+                 ("torque_limit_violation_s", "commanded torque over limit (s)"),
+                 ("mode_accuracy", "mode accuracy"),
+                 ("mode_detection_delay_s", "mode detection delay (s)"),
+                 ("stable", "stable"),
+                 ("controller_step_us_median", "controller step, median (µs)")]
+    lines = ["# The paper's Tests 1 and 2, reproduced", "",
+             "Made by `mmftc paper`; every number below is computed from the trajectory files in",
+             "`trajectories/`. Test settings: `src/mmftc/scenarios/test1.toml` and `test2.toml` (the",
+             "paper's Table 5 was lost; the files say how it is read). Controllers: "
+             + ", ".join(f"`{c}`" for c in controllers) + ".", ""]
+    for test in tests:
+        s, e = summary["tests"][test], extra["tests"][test]
+        lines += [f"## {test}", "", "Whole run:", "",
+                  "| metric | " + " | ".join(controllers) + " |", "|" + " --- |" * (len(controllers) + 1)]
+        for key, label in rows_spec:
+            lines.append(f"| {label} | " + " | ".join(_fmt(s[c][key]) for c in controllers) + " |")
+        lines += ["", "From the first fault on (the turn established; what the paper's text describes):", "",
+                  "| metric | " + " | ".join(controllers) + " |", "|" + " --- |" * (len(controllers) + 1)]
+        for key, label in rows_spec[:3] + rows_spec[7:9]:
+            lines.append(f"| {label} | " + " | ".join(_fmt(e[c]["from_first_switch"][key]) for c in controllers) + " |")
+        lines.append("| largest torque step within 1 s of a switch (N·m) | "
+                     + " | ".join(_fmt(e[c]["torque_jump_at_switch_max"]) for c in controllers) + " |")
+        lines.append("| largest steer step within 1 s of a switch (rad) | "
+                     + " | ".join(_fmt(e[c]["steer_jump_at_switch_max"]) for c in controllers) + " |")
+        lines.append("| QP fallbacks | " + " | ".join(str(e[c]["qp_fallbacks"]) for c in controllers) + " |")
+        paper = PAPER_REPORTS.get(test, {})
+        if paper:
+            lines += ["", "The paper's own figures beside ours (ours from the first fault on):", "",
+                      "| | paper MMFTCS | ours mmftcs | paper MPC | ours mpc |", "| --- | --- | --- | --- | --- |"]
+            for key, label in (("yaw_rate_error_max", "yaw-rate error max (rad/s)"),
+                               ("alpha_f_error_max", "α_f error max (rad)")):
+                ours = lambda c: _fmt(e[c]["from_first_switch"][key]) if c in e else "–"  # noqa: E731
+                lines.append(f"| {label} | {paper['mmftcs'][key]} | {ours('mmftcs')} | "
+                             f"{paper['mpc'][key]} | {ours('mpc')} |")
+        if figures:
+            lines += [""] + [f"![{test} {c}](figures/{test}_{c}.png)" for c in controllers]
+        lines.append("")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,92 @@
+"""The MMFTCS, the residual recognizer, and a short version of the paper reproduction."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from mmftc.cli import main
+from mmftc.control.base import make_controller
+from mmftc.faults import MOTOR_STUCK_DELTA, STEER_STUCK_DELTA
+from mmftc.recognizer.residual import ResidualRecognizer
+from mmftc.sim.loop import simulate
+from mmftc.sim.metrics import METRIC_KEYS, compute_metrics
+from mmftc.sim.scenario import load_scenario
+
+U = np.array([0.03, 0.004, 300.0, 320.0, 280.0, 310.0])
+
+
+def _steady(rec, residual, n=10):
+    rec.reset()
+    for _ in range(n):
+        r = rec.recognize(None, (residual, U))
+    return r
+
+
+@pytest.mark.parametrize("mode,residual", [
+    (8, np.zeros(6)),
+    (1, np.r_[0, 0, -0.9 * U[2:]]),
+    (2, np.r_[-0.5 * U[:2], 0, 0, 0, 0]),
+    (3, np.r_[-0.5 * U[:2], -0.9 * U[2:]]),
+    (4, np.r_[0, 0, np.full(4, MOTOR_STUCK_DELTA)]),
+    (5, np.r_[np.full(2, STEER_STUCK_DELTA), 0, 0, 0, 0]),
+    (6, np.r_[-0.5 * U[:2], np.full(4, MOTOR_STUCK_DELTA)]),
+    (7, np.r_[np.full(2, STEER_STUCK_DELTA), np.full(4, MOTOR_STUCK_DELTA)]),
+])
+def test_residual_recognizer_reads_each_mode_from_its_residual(mode, residual):
+    r = _steady(ResidualRecognizer(), residual)
+    assert r.mode == mode and r.lambdas[mode - 1] > 0.9
+
+
+def test_zero_command_is_taken_as_healthy():
+    rec = ResidualRecognizer()
+    rec.reset()
+    r = rec.recognize(None, (np.zeros(6), np.zeros(6)))
+    assert r.mode == 8
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(-1e4, 1e4), min_size=12, max_size=12))
+def test_residual_weights_sum_to_one(v):
+    rec = ResidualRecognizer()
+    lam = rec.recognize(None, (np.array(v[:6]), np.array(v[6:]))).lambdas
+    assert abs(lam.sum() - 1) < 1e-12 and np.all((lam >= 0) & (lam <= 1))
+
+
+@pytest.fixture(scope="module")
+def short_test1():
+    sc = load_scenario("test1")
+    sc = type(sc)(spec=sc.spec.model_copy(update={"steps": 100}), vehicle=sc.vehicle, steer=sc.steer,
+                  faults=sc.faults, source=sc.source)
+    return {c: simulate(sc, make_controller(c, sc.vehicle, sc.Ts)) for c in ("mmftcs", "mpc")}
+
+
+def test_mmftcs_short_test1_regression(short_test1):
+    """The first 100 samples of Test 1 (normal, mode 1, mode 4): bounds with some margin on
+    what `mmftc paper` gives (docs/paper.md)."""
+    m = compute_metrics(short_test1["mmftcs"])
+    mpc = compute_metrics(short_test1["mpc"])
+    assert m["stable"] and m["torque_limit_violation_s"] == 0 and m["slip_ratio_violation_s"] == 0
+    assert m["mode_accuracy"] >= 0.9
+    assert m["mode_detection_delay_s"] <= 0.2
+    assert m["yaw_rate_error_rms"] < mpc["yaw_rate_error_rms"]
+    assert m["yaw_rate_error_max"] <= mpc["yaw_rate_error_max"]
+    lam = short_test1["mmftcs"].matrix([f"lambda_{i}" for i in range(1, 9)])
+    np.testing.assert_allclose(lam.sum(axis=1), 1.0, atol=1e-12)
+
+
+def test_paper_command_writes_the_contract(tmp_path):
+    assert main(["paper", "--out", str(tmp_path), "--controllers", "mmftcs,passive", "--steps", "40", "-q"]) == 0
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert set(s) == {"tests"} and set(s["tests"]) == {"test1", "test2"}
+    for test in s["tests"].values():
+        assert set(test) == {"mmftcs", "passive"}
+        for m in test.values():
+            assert tuple(m) == METRIC_KEYS
+    assert test["passive"]["mode_accuracy"] is None and test["mmftcs"]["mode_accuracy"] is not None
+    assert (tmp_path / "report.md").read_text().startswith("# The paper's Tests 1 and 2")
+    assert (tmp_path / "figures" / "test2_mmftcs.png").stat().st_size > 10_000
+    assert (tmp_path / "trajectories" / "test1_passive.csv").exists()
