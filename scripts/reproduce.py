@@ -1,10 +1,8 @@
 #!/usr/bin/env python3
 """The main job: python3 scripts/reproduce.py [--out DIR]
 
-Until the paper's Tests 1 and 2 exist (issue "MMFTCS end to end"), this runs the
-shipped scenario 'left-turn-modes-20' (a left turn through the Test-1 mode
-timeline) with the passive controller and writes its trajectory, metrics and a
-figure to results/quickstart (or DIR).
+Reproduces the paper's Tests 1 and 2 with every controller (`mmftc paper`) and writes
+summary.json, report.md, the figures and one trajectory per run to results/paper (or DIR).
 """
 
 import sys
@@ -15,9 +13,7 @@ from _bootstrap import run_in_venv  # noqa: E402
 
 if __name__ == "__main__":
     args = sys.argv[1:]
-    out = "results/quickstart"
+    out = "results/paper"
     if "--out" in args:
-        i = args.index("--out")
-        out = args[i + 1]
-    sys.exit(run_in_venv(["-m", "mmftc.cli", "run", "left-turn-modes-20", "--controller", "passive",
-                          "--out", out]))
+        out = args[args.index("--out") + 1]
+    sys.exit(run_in_venv(["-m", "mmftc.cli", "paper", "--out", out]))

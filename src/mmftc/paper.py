@@ -62,8 +62,12 @@ def run_paper(out, controllers: Sequence[str] = CONTROLLERS, tests: Sequence[str
             m = compute_metrics(traj)
             summary["tests"][test][name] = {k: m[k] for k in METRIC_KEYS}
             after = compute_metrics(traj, t_start=first_switch)
+            settled = compute_metrics(traj.where(settled_mask(traj, sc.faults.modes.switch_times
+                                                              if sc.faults.modes else [])))
             extra["tests"][test][name] = {**switching_jumps(traj),
                                           "from_first_switch": {k: after[k] for k in METRIC_KEYS},
+                                          "settled": {k: settled[k] for k in ("yaw_rate_error_max",
+                                                                              "alpha_f_error_max")},
                                           "qp_fallbacks": int((traj["ctrl_status"] == 1).sum())}
             if figures:
                 plot_paper(traj, out / "figures" / f"{test}_{name}.png",
@@ -73,6 +77,20 @@ def run_paper(out, controllers: Sequence[str] = CONTROLLERS, tests: Sequence[str
     atomic_write_json(out / "extra.json", extra)
     atomic_write_text(out / "report.md", report_markdown(summary, extra, controllers, tests, figures))
     return summary
+
+
+SETTLE_S = 0.5
+TURN_IN_END_S = 1.25
+
+
+def settled_mask(traj, switch_times, settle: float = SETTLE_S, turn_in_end: float = TURN_IN_END_S):
+    """Samples after the turn-in and not within ``settle`` seconds after a mode switch."""
+    import numpy as np
+    t = traj["t"]
+    m = t >= turn_in_end - 1e-9
+    for ts in switch_times:
+        m &= ~((t >= ts - 1e-9) & (t < ts + settle - 1e-9))
+    return np.asarray(m)
 
 
 def _fmt(v, digits=4):
@@ -115,6 +133,11 @@ def report_markdown(summary: dict, extra: dict, controllers, tests, figures: boo
         lines.append("| largest steer step within 1 s of a switch (rad) | "
                      + " | ".join(_fmt(e[c]["steer_jump_at_switch_max"]) for c in controllers) + " |")
         lines.append("| QP fallbacks | " + " | ".join(str(e[c]["qp_fallbacks"]) for c in controllers) + " |")
+        lines.append(f"| settled yaw-rate error max (rad/s): from {TURN_IN_END_S:g} s, "
+                     f"not within {SETTLE_S:g} s of a switch | "
+                     + " | ".join(_fmt(e[c]["settled"]["yaw_rate_error_max"]) for c in controllers) + " |")
+        lines.append("| settled α_f error max (rad) | "
+                     + " | ".join(_fmt(e[c]["settled"]["alpha_f_error_max"]) for c in controllers) + " |")
         paper = PAPER_REPORTS.get(test, {})
         if paper:
             lines += ["", "The paper's own figures beside ours (ours from the first fault on):", "",
