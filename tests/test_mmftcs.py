@@ -61,7 +61,7 @@ def short_test1():
     sc = load_scenario("test1")
     sc = type(sc)(spec=sc.spec.model_copy(update={"steps": 100}), vehicle=sc.vehicle, steer=sc.steer,
                   faults=sc.faults, source=sc.source)
-    return {c: simulate(sc, make_controller(c, sc.vehicle, sc.Ts)) for c in ("mmftcs", "mpc")}
+    return {c: simulate(sc, make_controller(c, sc.vehicle, sc.Ts)) for c in ("mmftcs", "mpc", "hard-switch")}
 
 
 def test_mmftcs_short_test1_regression(short_test1):
@@ -76,6 +76,15 @@ def test_mmftcs_short_test1_regression(short_test1):
     assert m["yaw_rate_error_max"] <= mpc["yaw_rate_error_max"]
     lam = short_test1["mmftcs"].matrix([f"lambda_{i}" for i in range(1, 9)])
     np.testing.assert_allclose(lam.sum(axis=1), 1.0, atol=1e-12)
+
+
+def test_blending_switches_more_smoothly_than_the_hard_switch(short_test1):
+    """At the switch to mode 4 (all motors stuck +298 N·m) the blend's largest torque step is
+    well below the hard switch's (docs/paper.md: 402 against 544 N·m over the whole Test 1)."""
+    from mmftc.sim.metrics import switching_jumps
+    soft = switching_jumps(short_test1["mmftcs"])["torque_jump_at_switch_max"]
+    hard = switching_jumps(short_test1["hard-switch"])["torque_jump_at_switch_max"]
+    assert soft < 0.85 * hard
 
 
 def test_paper_command_writes_the_contract(tmp_path):

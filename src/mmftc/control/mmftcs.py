@@ -2,7 +2,7 @@
 + the weighted output u = sum_t lambda_t u_t (eq. 23), saturated to the actuator limits.
 
 Every sample: the bank linearises once and the observer updates; the recognizer gives
-lambda_1..8; all eight LQR-MPCs solve (each with its own sigma and, for the stuck
+lambda_1..8 (first-order filtered, ``weight_filter``); all eight LQR-MPCs solve (each with its own sigma and, for the stuck
 modes, the observer's offset estimate); the command is their weighted sum.  Blending
 all eight is exact; nothing is skipped.
 
@@ -59,7 +59,29 @@ class _Recognising(_BankController):
 
 
 class MMFTCSController(_Recognising):
+    """The MMFTCS.  ``weight_filter`` a in (0, 1]: the blend weights follow the recognizer's by
+    lambda <- (1 - a) lambda + a lambda_recognized (still summing to 1), so that when the
+    recognizer's degrees switch sharply the blended command moves over a few samples instead of
+    jumping (a = 1: no filter)."""
+
     name = "mmftcs"
+
+    def __init__(self, vehicle: Vehicle, Ts: float, recognizer: str = "residual",
+                 config: BankConfig | None = None, weight_filter: float = 0.6):
+        if not (0.0 < weight_filter <= 1.0):
+            raise ValueError(f"weight_filter = {weight_filter!r} is not allowed: must be in (0, 1]")
+        self.weight_filter = weight_filter
+        super().__init__(vehicle, Ts, recognizer, config)
+
+    def reset(self) -> None:
+        super().reset()
+        self._lam_f = None
+
+    def observe(self, obs: Observation, ost) -> None:
+        super().observe(obs, ost)
+        raw = self._lam
+        self._lam = raw if self._lam_f is None else (1.0 - self.weight_filter) * self._lam_f + self.weight_filter * raw
+        self._lam_f = self._lam
 
     def select(self, obs):
         return list(MODES)
