@@ -1,6 +1,5 @@
 """The LQR-MPC of one mode, the bank, and the Riccati design."""
 
-import math
 from dataclasses import replace
 
 import numpy as np
@@ -13,7 +12,7 @@ from mmftc.control.lqr_mpc import (LQRMPC, STATUS_FALLBACK, MPCConfig, design_lq
 from mmftc.control.robustness import robustness_report
 from mmftc.control.scaling import Scaling
 from mmftc.faults import TYPICAL_MODES
-from mmftc.params import ActuatorLimits, Vehicle, vehicle_preset
+from mmftc.params import ActuatorLimits, vehicle_preset
 from mmftc.vehicle.model import ModelParams
 
 
@@ -104,7 +103,7 @@ def test_riccati_solution_satisfies_eq25_and_the_closed_loop_is_stable():
     bank = ControllerBank(veh, 0.05)
     for mode in (1, 5, 8):
         d = bank.design(mode, 20.0, 1.0)
-        a, P, q, r_, s = d.V.T @ np.eye(8) @ d.V, d.P_reduced, d.q_reduced, d.r, d.s_reduced
+        P, q, r_, s = d.P_reduced, d.q_reduced, d.r, d.s_reduced
         m = step_model(np.zeros(8), 20.0, ModelParams.from_vehicle(veh), 0.05)
         sc = bank.scaling
         sx, su = np.asarray(sc.x_scale), np.asarray(sc.u_scale)

@@ -1,7 +1,6 @@
 """The MMFTCS, the residual recognizer, and a short version of the paper reproduction."""
 
 import json
-import math
 
 import numpy as np
 import pytest

@@ -3,7 +3,6 @@
 import math
 
 import numpy as np
-import pytest
 
 from conftest import run_open_loop
 from mmftc.params import G, vehicle_preset

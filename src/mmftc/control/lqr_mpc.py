@@ -308,7 +308,6 @@ class LQRMPC:
         from which the rate limit counts; ``delta_hat``: the observer's offsets.
         ``prediction`` (the same for every mode at one sample) is built if not given."""
         k = self._k
-        cfg = self.config
         rho, n_u, n_slack = k["rho"], k["n_u"], k["n_slack"]
         sx, su, sig = k["sx"], k["su"], self._sig
         dhat = self.offset(delta_hat)

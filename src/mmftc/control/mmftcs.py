@@ -18,7 +18,6 @@ import numpy as np
 from mmftc.control.base import Observation, register_controller
 from mmftc.control.baselines import _BankController
 from mmftc.control.bank import BankConfig
-from mmftc.faults import NORMAL_MODE
 from mmftc.modeset import MODES
 from mmftc.params import Vehicle
 

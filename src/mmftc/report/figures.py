@@ -27,6 +27,48 @@ def _band(ax, limit: float | None) -> None:
             ax.axhline(s * limit, color="tab:green", lw=0.8, ls="--")
 
 
+def _slip_angles(ax, traj: Trajectory, x) -> None:
+    ax.plot(x, traj["alpha_f"], label=r"$\alpha_f$")
+    ax.plot(x, traj["alpha_fr"], "--", lw=1, label=r"$\alpha_{fr}$")
+    ax.plot(x, traj["alpha_r"], label=r"$\alpha_r$")
+    ax.plot(x, traj["alpha_rr"], "--", lw=1, label=r"$\alpha_{rr}$")
+    _band(ax, traj.meta.get("slip_angle_front_limit"))
+    ax.set_ylabel("slip angle (rad)")
+    ax.legend(loc="best", fontsize=8, ncol=2)
+
+
+def _slip_ratios(ax, traj: Trajectory, x) -> None:
+    for w in WHEELS:
+        ax.plot(x, traj[f"kappa_{w}"], label=rf"$\kappa_{{{w}}}$")
+    _band(ax, traj.meta.get("slip_ratio_limit"))
+    ax.set_ylabel("slip ratio (-)")
+    ax.legend(loc="best", fontsize=8, ncol=2)
+
+
+def _torques(ax, traj: Trajectory, x, prefix: str, what: str) -> None:
+    for w in WHEELS:
+        ax.plot(x, traj[f"{prefix}T_{w}"], label=f"$T_{{{w}}}$")
+    _band(ax, traj.meta.get("torque_max"))
+    ax.set_ylabel(f"wheel torque, {what} (N·m)")
+    ax.legend(loc="best", fontsize=8, ncol=2)
+
+
+def _steer(ax, traj: Trajectory, x, prefix: str, what: str) -> None:
+    ax.plot(x, np.degrees(traj[f"{prefix}delta_f"]), label=r"$\delta_f$")
+    ax.plot(x, np.degrees(traj[f"{prefix}delta_r"]), label=r"$\delta_r$")
+    ax.plot(x, np.degrees(traj["delta_driver"]), "k--", lw=1, label="driver")
+    ax.set_ylabel(f"road-wheel steer, {what} (deg)")
+    ax.legend(loc="best", fontsize=8)
+
+
+def _save(fig, path: Path, dpi: int) -> Path:
+    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
+    fig.savefig(tmp, dpi=dpi)
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path
+
+
 def plot_run(traj: Trajectory, path: str | os.PathLike, title: str | None = None) -> Path:
     """A 3x2 panel of the run: yaw rate, sideslip, slip angles, slip ratios, torques, steer."""
     path = Path(path)
@@ -48,47 +90,18 @@ def plot_run(traj: Trajectory, path: str | os.PathLike, title: str | None = None
     ax.set_ylabel("sideslip (rad)")
     ax.legend(loc="best", fontsize=8)
 
-    ax = axs[1, 0]
-    ax.plot(t, traj["alpha_f"], label=r"$\alpha_f$")
-    ax.plot(t, traj["alpha_fr"], "--", lw=1, label=r"$\alpha_{fr}$")
-    ax.plot(t, traj["alpha_r"], label=r"$\alpha_r$")
-    ax.plot(t, traj["alpha_rr"], "--", lw=1, label=r"$\alpha_{rr}$")
-    _band(ax, m.get("slip_angle_front_limit"))
-    ax.set_ylabel("slip angle (rad)")
-    ax.legend(loc="best", fontsize=8, ncol=2)
-
-    ax = axs[1, 1]
-    for w in WHEELS:
-        ax.plot(t, traj[f"kappa_{w}"], label=rf"$\kappa_{{{w}}}$")
-    _band(ax, m.get("slip_ratio_limit"))
-    ax.set_ylabel("slip ratio (-)")
-    ax.legend(loc="best", fontsize=8, ncol=2)
-
-    ax = axs[2, 0]
-    for w in WHEELS:
-        ax.plot(t, traj[f"act_T_{w}"], label=f"$T_{{{w}}}$")
-    _band(ax, m.get("torque_max"))
-    ax.set_ylabel("wheel torque, applied (N·m)")
-    ax.set_xlabel("time (s)")
-    ax.legend(loc="best", fontsize=8, ncol=2)
-
-    ax = axs[2, 1]
-    ax.plot(t, np.degrees(traj["act_delta_f"]), label=r"$\delta_f$")
-    ax.plot(t, np.degrees(traj["act_delta_r"]), label=r"$\delta_r$")
-    ax.plot(t, np.degrees(traj["delta_driver"]), "k--", lw=1, label="driver")
-    ax.set_ylabel("road-wheel steer, applied (deg)")
-    ax.set_xlabel("time (s)")
-    ax.legend(loc="best", fontsize=8)
+    _slip_angles(axs[1, 0], traj, t)
+    _slip_ratios(axs[1, 1], traj, t)
+    _torques(axs[2, 0], traj, t, "act_", "applied")
+    _steer(axs[2, 1], traj, t, "act_", "applied")
+    for a in axs[2]:
+        a.set_xlabel("time (s)")
 
     for a in axs.flat:
         _switches(a, traj)
         a.grid(alpha=0.3)
     fig.suptitle(title or f"{m.get('scenario', '')} — {m.get('controller', '')}")
-    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    os.replace(tmp, path)
-    return path
+    return _save(fig, path, 110)
 
 
 MODE_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:gray")
@@ -100,7 +113,6 @@ def plot_paper(traj: Trajectory, path: str | os.PathLike, title: str | None = No
     torques and the two steer angles, with the stable ranges drawn."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    t = traj["t"]
     k = traj["k"]
     m = traj.meta
     fig, axs = plt.subplots(3, 2, figsize=(12, 9), sharex=True, constrained_layout=True)
@@ -128,37 +140,12 @@ def plot_paper(traj: Trajectory, path: str | os.PathLike, title: str | None = No
     ax.set_ylabel("yaw rate (rad/s)")
     ax.legend(loc="best", fontsize=8)
 
-    ax = axs[1, 0]
-    ax.plot(k, traj["alpha_f"], label=r"$\alpha_f$")
-    ax.plot(k, traj["alpha_fr"], "--", lw=1, label=r"$\alpha_{fr}$")
-    ax.plot(k, traj["alpha_r"], label=r"$\alpha_r$")
-    ax.plot(k, traj["alpha_rr"], "--", lw=1, label=r"$\alpha_{rr}$")
-    _band(ax, m.get("slip_angle_front_limit"))
-    ax.set_ylabel("slip angle (rad)")
-    ax.legend(loc="best", fontsize=8, ncol=2)
-
-    ax = axs[1, 1]
-    for w in WHEELS:
-        ax.plot(k, traj[f"kappa_{w}"], label=rf"$\kappa_{{{w}}}$")
-    _band(ax, m.get("slip_ratio_limit"))
-    ax.set_ylabel("slip ratio (-)")
-    ax.legend(loc="best", fontsize=8, ncol=2)
-
-    ax = axs[2, 0]
-    for w in WHEELS:
-        ax.plot(k, traj[f"u_T_{w}"], label=f"$T_{{{w}}}$")
-    _band(ax, m.get("torque_max"))
-    ax.set_ylabel("wheel torque, commanded (N·m)")
-    ax.set_xlabel("sampling point k")
-    ax.legend(loc="best", fontsize=8, ncol=2)
-
-    ax = axs[2, 1]
-    ax.plot(k, np.degrees(traj["u_delta_f"]), label=r"$\delta_f$")
-    ax.plot(k, np.degrees(traj["u_delta_r"]), label=r"$\delta_r$")
-    ax.plot(k, np.degrees(traj["delta_driver"]), "k--", lw=1, label="driver")
-    ax.set_ylabel("road-wheel steer, commanded (deg)")
-    ax.set_xlabel("sampling point k")
-    ax.legend(loc="best", fontsize=8)
+    _slip_angles(axs[1, 0], traj, k)
+    _slip_ratios(axs[1, 1], traj, k)
+    _torques(axs[2, 0], traj, k, "u_", "commanded")
+    _steer(axs[2, 1], traj, k, "u_", "commanded")
+    for a in axs[2]:
+        a.set_xlabel("sampling point k")
 
     Ts = float(m.get("Ts", 0.05))
     for a in axs.flat:
@@ -166,8 +153,4 @@ def plot_paper(traj: Trajectory, path: str | os.PathLike, title: str | None = No
             a.axvline(ts / Ts, color="0.6", lw=0.8, ls=":")
         a.grid(alpha=0.3)
     fig.suptitle(title or f"{m.get('scenario', '')} — {m.get('controller', '')}")
-    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
-    fig.savefig(tmp, dpi=100)
-    plt.close(fig)
-    os.replace(tmp, path)
-    return path
+    return _save(fig, path, 100)
