@@ -98,3 +98,19 @@ def test_paper_command_writes_the_contract(tmp_path):
     assert (tmp_path / "report.md").read_text().startswith("# The paper's Tests 1 and 2")
     assert (tmp_path / "figures" / "test2_mmftcs.png").stat().st_size > 10_000
     assert (tmp_path / "trajectories" / "test1_passive.csv").exists()
+
+
+@pytest.mark.parametrize("name", ["mmftcs", "mmftcs-fuzzy", "mpc", "oracle", "hard-switch", "passive"])
+def test_a_non_finite_measurement_holds_the_last_command(name):
+    from mmftc.control.base import Observation
+    from mmftc.params import vehicle_preset
+    veh = vehicle_preset()
+    c = make_controller(name, veh, 0.05)
+    c.reset()
+    x = np.array([0.0, 0.1, 0.02, 0.015, 0.001, 0.001, 0.001, 0.001])
+    ok = Observation(k=0, t=0.0, x=x, ref=x, v=20.0, v_ref=20.0, delta_driver=0.02, mu=1.0, u_prev=np.zeros(6))
+    u0 = c.step(ok).u
+    bad = Observation(k=1, t=0.05, x=np.r_[np.nan, x[1:]], ref=x, v=20.0, v_ref=20.0, delta_driver=0.02,
+                      mu=1.0, u_prev=u0)
+    cmd = c.step(bad)
+    assert cmd.status == 2 and np.array_equal(cmd.u, u0)
