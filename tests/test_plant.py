@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+import pytest
 
 from conftest import run_open_loop
 from mmftc.params import G, vehicle_preset
@@ -112,3 +113,23 @@ def test_lower_friction_lowers_the_lateral_limit(vehicle):
         assert np.hypot(f["Fx"].sum(), f["Fy"].sum()) <= 0.1 * f["Fz"].sum() * (1 + 1e-9)
     _, ay = ice.accelerations(states[-1], np.r_[math.radians(4.0), 0, 0, 0, 0, 0], 0.1)
     assert abs(ay) < 0.1 * G * 1.05
+
+
+def test_compiled_plant_is_the_numpy_reference(vehicle):
+    """fastplant.py evaluates the same equations as the numpy reference: same trajectory to round-off."""
+    from mmftc.vehicle import fastplant
+    if not fastplant.AVAILABLE:
+        pytest.skip("numba not installed")
+    fast = Plant(vehicle, PlantConfig(compiled=True))
+    ref = Plant(vehicle, PlantConfig(compiled=False))
+    assert fast._fast is not None and ref._fast is None
+    rng = np.random.default_rng(3)
+    a = b = fast.initial_state(18.0)
+    for k in range(40):
+        u = np.r_[rng.normal(0, 0.03), rng.normal(0, 0.01), rng.normal(0, 300, 4)]
+        mu = rng.uniform(0.3, 1.2, 4)
+        a, b = fast.step(a, u, mu, 0.05), ref.step(b, u, mu, 0.05)
+    np.testing.assert_allclose(a, b, rtol=1e-11, atol=1e-11)
+    S = np.stack([fast.initial_state(v) for v in (5.0, 15.0, 25.0)])
+    U = rng.normal(0, 1, (3, 6)) * np.r_[0.02, 0.01, 200, 200, 200, 200]
+    np.testing.assert_allclose(fast.step(S, U, 0.9, 0.05), ref.step(S, U, 0.9, 0.05), rtol=1e-11, atol=1e-11)

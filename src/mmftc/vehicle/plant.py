@@ -59,6 +59,9 @@ class PlantConfig:
     """Largest |lambda h| allowed for the fastest wheel-spin mode (RK4 is stable up to 2.78)."""
     max_substeps: int = 2000
     """Hard cap on substeps per control period."""
+    compiled: bool = True
+    """Integrate with the numba-compiled equations (``fastplant.py``: the same model, ~60x faster);
+    False, or numba missing, uses the numpy reference here."""
 
     def __post_init__(self) -> None:
         if not (isinstance(self.substeps, int) and self.substeps >= 1):
@@ -127,6 +130,9 @@ class Plant:
         self._det = b.m * b.Ix - (ms * hs) ** 2
         # largest slip stiffness of any wheel (at twice the largest static load), for the substep bound
         self._k_max = float(slip_stiffness(vehicle.tyre.longitudinal, 2.0 * self._fz_static.max(), 1.5))
+        from mmftc.vehicle import fastplant
+        self._fast = fastplant if (self.config.compiled and fastplant.AVAILABLE) else None
+        self._packed = fastplant.pack(vehicle, self.config.v_min) if self._fast else None
 
     # ------------------------------------------------------------------
     def initial_state(self, speed: float, heading: float = 0.0) -> np.ndarray:
@@ -237,6 +243,12 @@ class Plant:
         u = np.asarray(u, dtype=float)
         mu = np.broadcast_to(np.asarray(mu, dtype=float), s.shape[:-1] + (4,))
         n = self.substeps_for(s, mu, dt)
+        if self._fast is not None and s.ndim in (1, 2):
+            u_ = np.ascontiguousarray(np.broadcast_to(u, s.shape[:-1] + (6,)), dtype=np.float64)
+            mu_ = np.ascontiguousarray(mu, dtype=np.float64)
+            if s.ndim == 1:
+                return self._fast.rk4(s, u_, mu_, self._packed, float(dt), int(n))
+            return self._fast.rk4_batch(np.ascontiguousarray(s), u_, mu_, self._packed, float(dt), int(n))
         h = dt / n
         f = self.derivatives
         for _ in range(n):
