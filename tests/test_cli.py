@@ -74,3 +74,12 @@ def test_modes_command(tmp_path, capsys):
     assert "| 8 |" in (tmp_path / "modes.md").read_text()
     assert main(["modes", "--out", str(tmp_path), "--controllers", "orcale"]) == 2
     assert "did you mean 'oracle'" in capsys.readouterr().err
+
+
+def test_bench_command(tmp_path, capsys):
+    assert main(["bench", "--quick", "--repeat", "5", "--json", str(tmp_path / "b.json")]) == 0
+    res = json.loads((tmp_path / "b.json").read_text())
+    for k in ("mmftcs_step_us", "bank_step_us", "plant_realtime_factor", "closed_loop_realtime_factor"):
+        assert res[k] > 0
+    assert set(res["plant_us_per_vehicle_by_batch"]) == {"1", "10", "100"}
+    assert main(["bench", "--repeat", "1"]) == 2

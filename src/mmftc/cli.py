@@ -1,6 +1,7 @@
 """The command line: a thin layer over the library.
 
     mmftc paper --out DIR
+    mmftc bench [--json FILE]
     mmftc run SCENARIO --controller NAME --out DIR
     mmftc scenarios
     mmftc controllers
@@ -101,6 +102,26 @@ def cmd_paper(args: argparse.Namespace) -> int:
             f"{'-' if m['mode_accuracy'] is None else format(m['mode_accuracy'], '.2f')}"
             f"{'' if m['stable'] else ', DIVERGED'}" for c, m in by.items()))
     print(f"wrote {out / 'summary.json'}, {out / 'report.md'}, {out / 'figures'}/, {out / 'trajectories'}/")
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from mmftc.bench import run_bench
+    from mmftc.sim.trajectory import atomic_write_json
+
+    if args.repeat < 5:
+        raise UserInputError(f"--repeat = {args.repeat}: must be >= 5")
+    res = run_bench(args.repeat, quick=args.quick)
+    for k, v in res.items():
+        if isinstance(v, dict):
+            print(f"{k:<38} " + ", ".join(f"{a}: {b:.4g}" if isinstance(b, float) else f"{a}: {b}" for a, b in v.items()))
+        elif isinstance(v, float):
+            print(f"{k:<38} {v:.4g}")
+        else:
+            print(f"{k:<38} {v}")
+    if args.json:
+        atomic_write_json(args.json, res)
+        print(f"wrote {args.json}")
     return 0
 
 
@@ -301,6 +322,12 @@ def build_parser() -> argparse.ArgumentParser:
     pp.add_argument("--quiet", "-q", action="store_true")
     pp.set_defaults(func=cmd_paper)
 
+    bn = sub.add_parser("bench", help="speed figures (medians, with the machine)")
+    bn.add_argument("--json", default=None, help="also write them to this JSON file")
+    bn.add_argument("--repeat", type=int, default=200)
+    bn.add_argument("--quick", action="store_true", help="fewer sizes (for a smoke run)")
+    bn.set_defaults(func=cmd_bench)
+
     s = sub.add_parser("scenarios", help="list the shipped scenarios")
     s.set_defaults(func=cmd_scenarios)
     c = sub.add_parser("controllers", help="list the controllers")
@@ -361,6 +388,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("mmftc: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:   # output piped into e.g. `head`: stop quietly
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":  # pragma: no cover
