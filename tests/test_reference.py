@@ -52,3 +52,22 @@ def test_zero_sideslip_option(vehicle, mp):
     assert R[0] == 0.0
     with pytest.raises(ValueError, match="ReferenceConfig.sideslip"):
         ReferenceConfig(sideslip="small")
+
+
+def test_tyre_slip_angles_give_the_turn_force(vehicle, mp):
+    """slip_angles='tyre': the two front (rear) tyres at the slip angle give the axle force of the turn."""
+    from mmftc.vehicle.plant import quasi_static_loads
+    from mmftc.vehicle.tyre import magic_formula
+    v, d = 20.0, math.radians(1.5)
+    R = reference(d, v, v, 1.0, mp, vehicle.body, tyre=vehicle.tyre)
+    fz = quasi_static_loads(0.0, v * R[1], vehicle.body)
+    lat = vehicle.tyre.lateral
+    ff = magic_formula(R[2], lat, fz[0]) + magic_formula(R[2], lat, fz[1])
+    fr = magic_formula(R[3], lat, fz[2]) + magic_formula(R[3], lat, fz[3])
+    np.testing.assert_allclose(ff, mp.m * v * R[1] * mp.lr / mp.L, rtol=1e-9)
+    np.testing.assert_allclose(fr, mp.m * v * R[1] * mp.lf / mp.L, rtol=1e-9)
+    lin = reference(d, v, v, 1.0, mp, vehicle.body)
+    assert R[2] > lin[2] and R[1] == lin[1]          # real tyres need more slip than eq. (6) says
+    tiny = reference(math.radians(0.05), v, v, 1.0, mp, vehicle.body, tyre=vehicle.tyre)
+    tiny_lin = reference(math.radians(0.05), v, v, 1.0, mp, vehicle.body)
+    np.testing.assert_allclose(tiny[2:4], tiny_lin[2:4], rtol=0.05)
