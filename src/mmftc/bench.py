@@ -76,6 +76,77 @@ def _step_time(controller, obs, repeat: int) -> float:
     return _median_us(one, repeat)
 
 
+def machine() -> dict:
+    return {"processor": platform.processor() or platform.machine(), "cores": os.cpu_count(),
+            "python": platform.python_version(), "platform": platform.platform()}
+
+
+def recognizer_vs_skfuzzy(n: int = 100) -> dict:
+    """The fuzzy recognizer against scikit-fuzzy's ControlSystemSimulation on the same system and
+    the same n random inputs, side by side; raises ImportError without scikit-fuzzy."""
+    import warnings
+
+    from mmftc.recognizer.compare import skfuzzy_eval, to_skfuzzy
+    from mmftc.recognizer.recognizer import FuzzyRecognizer
+
+    warnings.filterwarnings("ignore", category=DeprecationWarning)
+    rec = FuzzyRecognizer()
+    sim, ins, outs = to_skfuzzy(rec.fis)
+    rng = np.random.default_rng(0)
+    X = np.column_stack([rng.uniform(*v.range, n) for v in rec.fis.inputs])
+    ours, theirs, err = [], [], 0.0
+    for x in X:
+        t0 = time.perf_counter()
+        lam = rec.weights(x)[0]
+        ours.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        th = skfuzzy_eval(sim, ins, outs, x)
+        theirs.append(time.perf_counter() - t0)
+        err = max(err, float(np.abs(lam - th / th.sum()).max()))
+    if err > 1e-6:
+        raise AssertionError(f"recognizer and scikit-fuzzy differ by {err:g}")
+    t0 = time.perf_counter()
+    rec.weights(X)
+    batched = (time.perf_counter() - t0) / n * 1e6
+    return {"recognizer_call_us": statistics.median(ours) * 1e6,
+            "skfuzzy_call_us": statistics.median(theirs) * 1e6,
+            "recognizer_vs_skfuzzy_ratio": statistics.median(theirs) / statistics.median(ours),
+            "recognizer_batched_us_per_input": batched,
+            "recognizer_vs_skfuzzy_max_difference": err}
+
+
+def plant_realtime_factor(compiled: bool = True, seconds: float = 10.0) -> float:
+    """Simulated seconds per wall second of the plant alone (a 3 deg step steer at 20 m/s)."""
+    from mmftc.params import vehicle_preset
+    from mmftc.vehicle.plant import Plant, PlantConfig
+
+    plant = Plant(vehicle_preset(), PlantConfig(compiled=compiled))
+    s = plant.initial_state(20.0)
+    u = np.array([np.radians(3.0), 0.0, 60.0, 60.0, 60.0, 60.0])
+    mu = np.ones(4)
+    plant.step(s, u, mu, 0.05)                      # compile / warm up
+    n = int(round(seconds / 0.05))
+    t0 = time.perf_counter()
+    for _ in range(n):
+        s = plant.step(s, u, mu, 0.05)
+    return seconds / (time.perf_counter() - t0)
+
+
+def print_results(res: dict, json_path=None) -> None:
+    import json
+    for k, v in res.items():
+        if isinstance(v, dict):
+            print(f"{k:<38} " + ", ".join(f"{a}: {b:.4g}" if isinstance(b, float) else f"{a}: {b}"
+                                          for a, b in v.items()))
+        elif isinstance(v, float):
+            print(f"{k:<38} {v:.4g}")
+        else:
+            print(f"{k:<38} {v}")
+    if json_path:
+        from mmftc.sim.trajectory import atomic_write_text
+        atomic_write_text(json_path, json.dumps(res, indent=2) + "\n")
+
+
 def run_bench(repeat: int = 200, quick: bool = False) -> dict:
     from mmftc.control.bank import BankConfig
     from mmftc.control.lqr_mpc import MPCConfig
@@ -103,27 +174,7 @@ def run_bench(repeat: int = 200, quick: bool = False) -> dict:
     res["mmftcs_step_us_by_horizon"] = by_h
 
     try:
-        import warnings
-        warnings.filterwarnings("ignore", category=DeprecationWarning)
-        from mmftc.recognizer.compare import skfuzzy_eval, to_skfuzzy
-        from mmftc.recognizer.recognizer import FuzzyRecognizer
-        rec = FuzzyRecognizer()
-        sim, ins, outs = to_skfuzzy(rec.fis)
-        rng = np.random.default_rng(0)
-        X = np.column_stack([rng.uniform(*v.range, 30 if quick else 100) for v in rec.fis.inputs])
-        ours, theirs, err = [], [], 0.0
-        for x in X:
-            t0 = time.perf_counter()
-            lam = rec.weights(x)[0]
-            ours.append(time.perf_counter() - t0)
-            t0 = time.perf_counter()
-            th = skfuzzy_eval(sim, ins, outs, x)
-            theirs.append(time.perf_counter() - t0)
-            err = max(err, float(np.abs(lam - th / th.sum()).max()))
-        res["recognizer_call_us"] = statistics.median(ours) * 1e6
-        res["skfuzzy_call_us"] = statistics.median(theirs) * 1e6
-        res["recognizer_vs_skfuzzy_ratio"] = statistics.median(theirs) / statistics.median(ours)
-        res["recognizer_vs_skfuzzy_max_difference"] = err
+        res.update(recognizer_vs_skfuzzy(30 if quick else 100))
     except ImportError:
         res["recognizer_vs_skfuzzy_ratio"] = None
 
@@ -147,7 +198,6 @@ def run_bench(repeat: int = 200, quick: bool = False) -> dict:
     t0 = time.perf_counter()
     simulate(t2, c)
     res["closed_loop_realtime_factor"] = t2.n_steps * t2.Ts / (time.perf_counter() - t0)
-    res["machine"] = {"processor": platform.processor() or platform.machine(), "cores": os.cpu_count(),
-                      "python": platform.python_version(), "platform": platform.platform()}
+    res["machine"] = machine()
     res["repeat"] = repeat
     return res

@@ -106,21 +106,12 @@ def cmd_paper(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from mmftc.bench import run_bench
-    from mmftc.sim.trajectory import atomic_write_json
+    from mmftc.bench import print_results, run_bench
 
     if args.repeat < 5:
         raise UserInputError(f"--repeat = {args.repeat}: must be >= 5")
-    res = run_bench(args.repeat, quick=args.quick)
-    for k, v in res.items():
-        if isinstance(v, dict):
-            print(f"{k:<38} " + ", ".join(f"{a}: {b:.4g}" if isinstance(b, float) else f"{a}: {b}" for a, b in v.items()))
-        elif isinstance(v, float):
-            print(f"{k:<38} {v:.4g}")
-        else:
-            print(f"{k:<38} {v}")
+    print_results(run_bench(args.repeat, quick=args.quick), args.json)
     if args.json:
-        atomic_write_json(args.json, res)
         print(f"wrote {args.json}")
     return 0
 
