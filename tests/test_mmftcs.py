@@ -114,3 +114,23 @@ def test_a_non_finite_measurement_holds_the_last_command(name):
                       mu=1.0, u_prev=u0)
     cmd = c.step(bad)
     assert cmd.status == 2 and np.array_equal(cmd.u, u0)
+
+
+def test_paper_metrics_are_unchanged(tmp_path):
+    """A guard for speed work: the first 80 samples of both tests give the metrics recorded in
+    tests/golden/paper_80_steps.json (made by `mmftc paper --controllers
+    mmftcs,mpc,hard-switch,oracle,passive --steps 80`) to 1e-9, timings aside."""
+    from pathlib import Path
+    from mmftc.paper import run_paper
+    golden = json.loads((Path(__file__).parent / "golden" / "paper_80_steps.json").read_text())
+    got = run_paper(tmp_path, ["mmftcs", "mpc", "hard-switch", "oracle", "passive"], steps=80, figures=False)
+    for test, by in golden["tests"].items():
+        for ctrl, m in by.items():
+            for k, v in m.items():
+                if k == "controller_step_us_median":
+                    continue
+                g = got["tests"][test][ctrl][k]
+                if isinstance(v, float):
+                    assert g == pytest.approx(v, rel=1e-9, abs=1e-12), (test, ctrl, k, g, v)
+                else:
+                    assert g == v, (test, ctrl, k, g, v)

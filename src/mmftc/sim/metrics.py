@@ -49,6 +49,10 @@ def compute_metrics(traj: Trajectory, t_start: float | None = None) -> dict:
         traj = traj.where(traj["t"] >= t_start - 1e-9)
     n = len(traj)
     Ts = float(traj.meta.get("Ts", traj["t"][1] - traj["t"][0] if n > 1 else 0.05))
+    if n == 0:   # nothing to measure (e.g. a window after the end of the run)
+        out = {k: None for k in METRIC_KEYS}
+        out["stable"] = bool(not traj.meta.get("diverged", False))
+        return out
     yaw_err = np.abs(traj["gamma"] - traj["gamma_r"])
     af_err = np.abs(traj["alpha_f"] - traj["alpha_fr"])
     kappa = np.abs(traj.matrix([f"kappa_{w}" for w in WHEELS]))
