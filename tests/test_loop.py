@@ -114,3 +114,34 @@ def test_detection_delay():
     rec = np.array([8, 8, 8, 1, 1, 8, 8, 4, 1])
     assert detection_delay(true, rec, 0.05) == pytest.approx((0.05 + 0.10) / 2)
     assert detection_delay(np.array([8, 8]), np.array([8, 8]), 0.05) is None
+
+
+def test_sensor_noise_is_seeded_and_only_the_controller_sees_it():
+    base = {"name": "noisy", "steps": 60, "steer": {"kind": "constant", "angle_deg": 1.0},
+            "sensors": {"seed": 7, "gamma": 0.01, "kappa": 0.002, "speed": 0.1}}
+    sc = parse_scenario(base)
+    a = simulate(sc, PassiveController(sc.vehicle, sc.Ts))
+    b = simulate(sc, PassiveController(sc.vehicle, sc.Ts))
+    np.testing.assert_array_equal(a["meas_gamma"], b["meas_gamma"])            # same seed, same numbers
+    c = simulate(parse_scenario({**base, "sensors": {**base["sensors"], "seed": 8}}),
+                 PassiveController(sc.vehicle, sc.Ts))
+    assert not np.array_equal(a["meas_gamma"], c["meas_gamma"])
+    err = a["meas_gamma"] - a["gamma"]                                          # truth kept beside it
+    assert 0.006 < err.std() < 0.014 and abs(err.mean()) < 0.005
+    np.testing.assert_array_equal(a["meas_beta"], a["beta"])                    # no noise asked for beta
+    clean = simulate(parse_scenario({k: v for k, v in base.items() if k != "sensors"}),
+                     PassiveController(sc.vehicle, sc.Ts))
+    assert "meas_gamma" not in clean
+
+
+def test_split_mu_yaws_the_car_towards_the_low_friction_side_under_drive():
+    """Accelerating with equal torques on split-mu (left 1.0, right 0.2): the right wheels spin up,
+    the left ones push harder, the car yaws right (negative yaw rate)."""
+    sc = parse_scenario({"name": "split", "steps": 30, "speed": {"initial": 10.0, "target": 16.0},
+                         "road": {"mu": 1.0, "mu_right": 0.2, "split_start": 0.5}})
+    traj = simulate(sc, PassiveController(sc.vehicle, sc.Ts))
+    on = traj["t"] >= 0.5
+    assert np.all(traj["mu_left"] == 1.0) and np.all(traj["mu_right"][on] == 0.2)
+    assert np.all(traj["mu_right"][~on] == 1.0)
+    assert traj["gamma"][-1] < -1e-3
+    assert traj["kappa_fr"][-1] > traj["kappa_fl"][-1]

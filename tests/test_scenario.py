@@ -53,6 +53,9 @@ def test_mu_table():
     ({**BASE, "modes": [{"start": 0, "mode": 9}]}, "modes.0.mode"),
     ({**BASE, "modes": [{"start": 1.0, "mode": 2}]}, "must start at 0"),
     ({**BASE, "faults": [{"actuators": ["T_fx"], "kind": "offset"}]}, "unknown actuator 'T_fx'"),
+    ({**BASE, "road": {"mu_right": 2.0}}, "road.mu_right"),
+    ({**BASE, "sensors": {"gamma": -0.1}}, "sensors.gamma"),
+    ({**BASE, "sensors": {"seed": 1, "yaw": 0.1}}, "sensors.yaw: is not a known field"),
     ({**BASE, "faults": [{"actuators": "T_fl", "kind": "loss_of_effectiveness", "sigma": 1.2}]}, "faults.0.sigma"),
     ({**BASE, "faults": [{"actuators": "T_fl", "kind": "offset", "delta": 1, "start": 0, "end": 2},
                          {"actuators": "motors", "kind": "offset", "delta": 1, "start": 1}]}, "overlaps on T_fl"),
@@ -78,7 +81,7 @@ _json = st.recursive(st.none() | st.booleans() | st.floats(allow_nan=True) | st.
                      lambda ch: st.lists(ch, max_size=3) | st.dictionaries(st.text(max_size=8), ch, max_size=3),
                      max_leaves=8)
 _keys = st.sampled_from(["name", "steps", "Ts", "duration", "speed", "road", "steer", "modes", "faults",
-                         "vehicle", "description", "extra"])
+                         "vehicle", "description", "sensors", "extra"])
 
 
 @settings(max_examples=300, deadline=None)

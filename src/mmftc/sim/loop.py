@@ -80,6 +80,9 @@ def simulate(scenario: Scenario, controller: Controller, config: LoopConfig | No
     u_cmd_prev = np.zeros(6)
     held: dict[tuple[int, int], float] = {}
     controller.reset()
+    sensors = scenario.spec.sensors
+    rng = np.random.default_rng(sensors.seed) if sensors.any else None
+    x_std = np.array([sensors.beta, sensors.gamma, sensors.alpha, sensors.alpha] + [sensors.kappa] * 4)
     rows: list[dict[str, float]] = []
     diverged, reason, t_div = False, "", None
 
@@ -102,10 +105,16 @@ def simulate(scenario: Scenario, controller: Controller, config: LoopConfig | No
 
         x = plant.measure(s, u_act_prev)
         v = float(s[IVX])
-        ref = reference(d_drv, v, v_ref, mu, mp, veh.body, cfg.reference, veh.tyre)
         ax, ay = plant.accelerations(s, u_act_prev, mu4)   # what an IMU reads at t_k
-        obs = Observation(k=k, t=t, x=x, ref=ref, v=v, v_ref=v_ref, delta_driver=d_drv,
-                          mu=mu, u_prev=u_cmd_prev.copy(), ax=float(ax), ay=float(ay),
+        if rng is not None:      # the controller sees noisy sensors; the record keeps the truth too
+            x_m = x + rng.standard_normal(8) * x_std
+            v_m = v + rng.standard_normal() * sensors.speed
+            ax_m, ay_m = (float(ax), float(ay)) + rng.standard_normal(2) * sensors.acceleration
+        else:
+            x_m, v_m, ax_m, ay_m = x, v, float(ax), float(ay)
+        ref = reference(d_drv, v_m, v_ref, mu, mp, veh.body, cfg.reference, veh.tyre)
+        obs = Observation(k=k, t=t, x=x_m, ref=ref, v=float(v_m), v_ref=v_ref, delta_driver=d_drv,
+                          mu=mu, u_prev=u_cmd_prev.copy(), ax=float(ax_m), ay=float(ay_m),
                           mode_signal=mode)
         t0 = time.perf_counter()
         cmd = controller.step(obs)
@@ -122,7 +131,10 @@ def simulate(scenario: Scenario, controller: Controller, config: LoopConfig | No
         row.update(zip(STATE_NAMES, x))
         row.update(zip(REF_NAMES, ref))
         row.update({"v": v, "v_ref": v_ref, "delta_driver": d_drv, "mu": mu,
-                    "ax": float(ax), "ay": float(ay)})
+                    "mu_left": float(mu4[0]), "mu_right": float(mu4[1]), "ax": float(ax), "ay": float(ay)})
+        if rng is not None:
+            row.update({f"meas_{n}": float(val) for n, val in zip(STATE_NAMES, x_m)})
+            row.update({"meas_v": float(v_m), "meas_ax": float(ax_m), "meas_ay": float(ay_m)})
         row.update({f"Fz_{w}": f for w, f in zip(WHEELS, fz)})
         row.update(zip(CMD_NAMES, u_cmd))
         row.update(zip(ACT_NAMES, u_act))

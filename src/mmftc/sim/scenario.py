@@ -20,6 +20,7 @@ field names say so), everything else SI.  Example (the shipped files are in
 
     [road]
     mu = 1.0                     # or mu_table = [[0.0, 1.0], [3.0, 0.4]]
+    # mu_right = 0.3             # split-mu: the right wheels' friction, from split_start
 
     [steer]
     kind = "step"                # constant | step | sine | table
@@ -35,6 +36,11 @@ field names say so), everything else SI.  Example (the shipped files are in
     kind = "loss_of_effectiveness"
     sigma = 0.5
     start = 2.0
+
+    [sensors]                    # Gaussian measurement noise, standard deviations (optional)
+    seed = 1
+    gamma = 0.002
+    kappa = 0.001
 """
 
 from __future__ import annotations
@@ -76,6 +82,10 @@ class RoadSpec(_Spec):
     mu: float | None = Field(None, gt=0.0, le=1.5, description="road friction (default: the surface's)")
     mu_table: list[tuple[float, float]] | None = Field(
         None, description="[[time, mu], ...], held between entries")
+    mu_right: float | None = Field(None, gt=0.0, le=1.5,
+                                   description="split-mu: the friction under the right wheels (mu or "
+                                               "mu_table is then the left side's)")
+    split_start: float = Field(0.0, ge=0.0, description="time from which mu_right applies, s")
 
     @model_validator(mode="after")
     def _one(self):
@@ -116,6 +126,23 @@ class SteerSpec(_Spec):
         return self
 
 
+class SensorSpec(_Spec):
+    """Gaussian measurement noise (standard deviations, SI units); the controller sees the noisy
+    values, the record keeps the truth and the measurement (columns meas_*)."""
+
+    seed: int = Field(0, ge=0)
+    beta: float = Field(0.0, ge=0.0, description="rad")
+    gamma: float = Field(0.0, ge=0.0, description="rad/s")
+    alpha: float = Field(0.0, ge=0.0, description="rad, each axle's slip angle")
+    kappa: float = Field(0.0, ge=0.0, description="each wheel's slip ratio")
+    speed: float = Field(0.0, ge=0.0, description="m/s")
+    acceleration: float = Field(0.0, ge=0.0, description="m/s^2, each of ax and ay")
+
+    @property
+    def any(self) -> bool:
+        return any(getattr(self, n) > 0 for n in ("beta", "gamma", "alpha", "kappa", "speed", "acceleration"))
+
+
 class ModeSpec(_Spec):
     start: float = Field(ge=0.0, description="s")
     mode: int = Field(ge=1, le=8)
@@ -143,6 +170,7 @@ class ScenarioSpec(_Spec):
     steer: SteerSpec = Field(default_factory=SteerSpec)
     modes: list[ModeSpec] = Field(default_factory=list)
     faults: list[FaultSpec] = Field(default_factory=list)
+    sensors: SensorSpec = Field(default_factory=SensorSpec)
 
     @model_validator(mode="after")
     def _length(self):
@@ -197,7 +225,10 @@ class Scenario:
                     val = m
         else:
             val = self.vehicle.tyre.mu if r.mu is None else r.mu
-        return np.full(4, float(val))
+        out = np.full(4, float(val))
+        if r.mu_right is not None and t >= r.split_start - 1e-9:
+            out[1] = out[3] = r.mu_right
+        return out
 
     def driver_steer(self, t: float) -> float:
         """The driver's steer as a road-wheel angle, rad."""
