@@ -2,6 +2,8 @@
 
 import math
 
+import numpy as np
+
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -91,3 +93,48 @@ def test_no_generated_scenario_crashes_the_loader(data):
         parse_scenario(data)
     except UserInputError:
         pass
+
+
+def test_sine_with_dwell_shape():
+    from mmftc.sim.manoeuvres import SineWithDwell
+    m = SineWithDwell(0.1, 0.7, 0.5, 0.5)
+    T = 1 / 0.7
+    assert m(0.49) == 0.0 and m(0.5) == 0.0
+    assert m(0.5 + T / 4) == pytest.approx(0.1)                 # first peak
+    assert m(0.5 + T / 2) == pytest.approx(0.0, abs=1e-12)      # the reversal
+    for t in (0.5 + 0.75 * T + 0.01, 0.5 + 0.75 * T + 0.49):
+        assert m(t) == pytest.approx(-0.1)                      # the dwell
+    assert m(m.completion - 1e-6) == pytest.approx(0.0, abs=1e-5)
+    assert m(m.completion + 0.01) == 0.0
+    assert m.completion == pytest.approx(0.5 + T + 0.5)
+
+
+def test_sine_with_dwell_criteria_known_answer():
+    """A made-up record with a known yaw-rate trace and path."""
+    from mmftc.sim.manoeuvres import SineWithDwell
+    from mmftc.sim.metrics import sine_with_dwell_criteria
+    from mmftc.sim.trajectory import Trajectory
+    m = SineWithDwell(0.05, 0.7, 0.5, 0.5)
+    t = np.arange(0, 6.0, 0.05)
+    cos = m.completion
+    g = np.where(t < m.reversal, 0.2, -0.5)                       # second-lobe peak -0.5
+    g = np.where(t >= cos + 0.9, -0.1, g)                         # 1.00 s after COS: -0.1 -> ratio 0.2
+    g = np.where(t >= cos + 1.5, -0.05, g)                        # 1.75 s after COS: ratio 0.1
+    Y = np.where(t >= 0.5, 2.0 * (t - 0.5), 0.0)                  # 2 m/s sideways: 2.14 m at 1.07 s
+    traj = Trajectory({"t": t, "gamma": g, "X": 20 * t, "Y": Y, "psi": np.zeros_like(t)})
+    c = sine_with_dwell_criteria(traj, m)
+    assert c["yaw_rate_peak"] == pytest.approx(-0.5)
+    assert c["yaw_rate_ratio_1_00"] == pytest.approx(0.2)
+    assert c["yaw_rate_ratio_1_75"] == pytest.approx(0.1)
+    assert c["lateral_displacement_1_07"] == pytest.approx(2.14)
+    assert c["passes"] is True
+
+
+def test_the_shipped_sine_with_dwell_passes_with_the_passive_car():
+    from mmftc.control.baselines import PassiveController
+    from mmftc.sim.loop import simulate
+    from mmftc.sim.metrics import sine_with_dwell_criteria
+    sc = load_scenario("sine-with-dwell-80kmh")
+    assert sc.driver_steer(0.5 + 0.25 / 0.7) == pytest.approx(math.radians(85.0 / 16.0))
+    c = sine_with_dwell_criteria(simulate(sc, PassiveController(sc.vehicle, sc.Ts)), sc.steer)
+    assert c["passes"] and c["yaw_rate_ratio_1_00"] < 0.35 and c["lateral_displacement_1_07"] > 1.83

@@ -67,3 +67,41 @@ class Table:
 
     def __call__(self, t: float) -> float:
         return float(np.interp(t, self.times, self.angles))
+
+
+@dataclass(frozen=True)
+class SineWithDwell:
+    """The sine-with-dwell steer of FMVSS 126 / UN R140, as a road-wheel angle.
+
+    ``angle sin(2 pi f (t - start))`` for three quarters of a period, held at its (negative)
+    peak for ``dwell`` seconds, then the last quarter back to zero; zero before ``start`` and
+    after the completion of steer (COS) at ``start + 1/f + dwell``.  Defaults: 0.7 Hz, 500 ms.
+    A negative angle steers right first.
+    """
+
+    angle: float
+    frequency: float = 0.7
+    dwell: float = 0.5
+    start: float = 0.5
+
+    @property
+    def reversal(self) -> float:
+        """When the steer changes sign (between the first and second peaks), s."""
+        return self.start + 0.5 / self.frequency
+
+    @property
+    def completion(self) -> float:
+        """Completion of steer (COS), s."""
+        return self.start + 1.0 / self.frequency + self.dwell
+
+    def __call__(self, t: float) -> float:
+        tau = t - self.start
+        three_q = 0.75 / self.frequency
+        if tau < 0 or tau >= 1.0 / self.frequency + self.dwell:
+            return 0.0
+        w = 2.0 * math.pi * self.frequency
+        if tau < three_q:
+            return self.angle * math.sin(w * tau)
+        if tau < three_q + self.dwell:
+            return -self.angle
+        return self.angle * math.sin(w * (tau - self.dwell))

@@ -113,3 +113,39 @@ def switching_jumps(traj: Trajectory, window_s: float = 1.0) -> dict:
     for ts in switches:
         sel |= (tt >= ts - 1e-9) & (tt < ts + window_s - 1e-9)
     return {"torque_jump_at_switch_max": float(dT[sel].max()), "steer_jump_at_switch_max": float(dD[sel].max())}
+
+
+def sine_with_dwell_criteria(traj: Trajectory, manoeuvre) -> dict:
+    """The FMVSS 126 / UN R140 criteria of a sine-with-dwell run (``manoeuvre`` a
+    :class:`~mmftc.sim.manoeuvres.SineWithDwell`), from the record:
+
+    * ``yaw_rate_ratio_1_00``, ``yaw_rate_ratio_1_75``: the yaw rate 1.00 s and 1.75 s after the
+      completion of steer over the first local peak of yaw rate after the steer changes sign
+      (limits 0.35 and 0.20);
+    * ``lateral_displacement_1_07``: how far the CG has moved sideways, in the direction of the
+      first steer, 1.07 s after the beginning of steer (at least 1.83 m for a vehicle of up to
+      3500 kg, at amplitudes of 5A and above);
+    * ``passes``: the two yaw-rate limits and the displacement limit.
+    Values between samples are interpolated linearly; None where the run is too short.
+    """
+    t = traj["t"]
+    g = traj["gamma"]
+    cos = manoeuvre.completion
+    sign = 1.0 if manoeuvre.angle >= 0 else -1.0
+    after = (t >= manoeuvre.reversal - 1e-9) & (t <= cos + 1e-9)
+    if not after.any() or t[-1] < cos + 1.75 - 1e-9:
+        return {"yaw_rate_peak": None, "yaw_rate_ratio_1_00": None, "yaw_rate_ratio_1_75": None,
+                "lateral_displacement_1_07": None, "passes": None}
+    second = -sign * g[after]                         # the second lobe turns the other way
+    peak = -sign * float(second.max())
+    r100 = float(np.interp(cos + 1.00, t, g)) / peak
+    r175 = float(np.interp(cos + 1.75, t, g)) / peak
+    # sideways displacement in the initial heading frame, in the direction of the first steer
+    psi0 = float(np.interp(manoeuvre.start, t, traj["psi"]))
+    X0, Y0 = float(np.interp(manoeuvre.start, t, traj["X"])), float(np.interp(manoeuvre.start, t, traj["Y"]))
+    tl = manoeuvre.start + 1.07
+    dX, dY = float(np.interp(tl, t, traj["X"])) - X0, float(np.interp(tl, t, traj["Y"])) - Y0
+    lateral = sign * (-np.sin(psi0) * dX + np.cos(psi0) * dY)
+    return {"yaw_rate_peak": peak, "yaw_rate_ratio_1_00": r100, "yaw_rate_ratio_1_75": r175,
+            "lateral_displacement_1_07": float(lateral),
+            "passes": bool(r100 <= 0.35 and r175 <= 0.20 and lateral >= 1.83)}

@@ -23,7 +23,7 @@ field names say so), everything else SI.  Example (the shipped files are in
     # mu_right = 0.3             # split-mu: the right wheels' friction, from split_start
 
     [steer]
-    kind = "step"                # constant | step | sine | table
+    kind = "step"                # constant | step | sine | table | sine_with_dwell
     angle_deg = 1.5              # road-wheel angle (unit = "handwheel" divides by the steering ratio)
     start = 0.5
 
@@ -103,11 +103,12 @@ class RoadSpec(_Spec):
 
 
 class SteerSpec(_Spec):
-    kind: Literal["constant", "step", "sine", "table"] = "constant"
+    kind: Literal["constant", "step", "sine", "table", "sine_with_dwell"] = "constant"
     angle_deg: float = Field(0.0, ge=-90.0, le=90.0, description="amplitude, degrees")
     start: float = Field(0.0, ge=0.0, description="s")
     rise_time: float = Field(0.15, ge=0.0, description="ramp time of a step, or of a sine's offset, s")
-    frequency: float | None = Field(None, gt=0.0, le=20.0, description="sine frequency, Hz")
+    frequency: float | None = Field(None, gt=0.0, le=20.0, description="sine frequency, Hz (sine_with_dwell: 0.7)")
+    dwell: float = Field(0.5, ge=0.0, le=10.0, description="sine_with_dwell: the dwell, s")
     cycles: float | None = Field(None, gt=0.0)
     offset_deg: float = Field(0.0, ge=-90.0, le=90.0)
     table: list[tuple[float, float]] | None = Field(None, description="[[time, angle_deg], ...]")
@@ -241,6 +242,8 @@ def _build_steer(s: SteerSpec, steering_ratio: float):
         return manoeuvres.Constant(s.angle_deg * scale)
     if s.kind == "step":
         return manoeuvres.Step(s.angle_deg * scale, s.start, s.rise_time)
+    if s.kind == "sine_with_dwell":
+        return manoeuvres.SineWithDwell(s.angle_deg * scale, s.frequency or 0.7, s.dwell, s.start)
     if s.kind == "sine":
         return manoeuvres.Sine(s.angle_deg * scale, s.frequency, s.start, s.cycles, s.offset_deg * scale,
                                s.rise_time)
