@@ -64,14 +64,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     metrics = compute_metrics(traj)
     csv_path = traj.to_csv(out / "trajectory.csv")
     record = {"scenario": scenario.name, "controller": args.controller, "metrics": metrics}
-    from mmftc.sim.manoeuvres import SineWithDwell
-    if isinstance(scenario.steer, SineWithDwell):
-        from mmftc.sim.metrics import sine_with_dwell_criteria
-        record["sine_with_dwell"] = crit = sine_with_dwell_criteria(traj, scenario.steer)
-        if crit["passes"] is not None:
-            print(f"  sine with dwell: yaw-rate ratio {crit['yaw_rate_ratio_1_00']:.3f} at 1.00 s (limit 0.35), "
-                  f"{crit['yaw_rate_ratio_1_75']:.3f} at 1.75 s (0.20), lateral displacement "
-                  f"{crit['lateral_displacement_1_07']:.2f} m at 1.07 s (1.83): {'pass' if crit['passes'] else 'FAIL'}")
+    from mmftc.sim.criteria import manoeuvre_criteria
+    crit = {k: v for k, v in manoeuvre_criteria(traj, scenario).items() if v is not None}
+    if crit:
+        record["criteria"] = crit
+        print("  manoeuvre criteria: " + ", ".join(
+            f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in crit.items()))
     atomic_write_json(out / "metrics.json", record)
     written = [csv_path, out / "metrics.json"]
     if not args.no_figure:

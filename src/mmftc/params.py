@@ -290,11 +290,18 @@ class VehicleParams:
     """Air density, kg/m³ (20 °C, sea level)."""
     steering_ratio: float = 16.0
     """Handwheel-to-road-wheel ratio of the driver's steering (used to convert handwheel angles)."""
+    width: float = 1.80
+    """Overall body width, m (a mid-size car; sets the ISO 3888-2 lane widths and the cone check)."""
+    overhang_front: float = 0.85
+    """Front bumper ahead of the front axle, m (mid-size car; used only by the lane-change cone check)."""
+    overhang_rear: float = 0.95
+    """Rear bumper behind the rear axle, m (mid-size car; used only by the lane-change cone check)."""
 
     def __post_init__(self) -> None:
         _positive(self, "m", "Iz", "Ix", "lf", "lr", "track", "h", "r", "J", "K_roll",
-                  "load_transfer_tau", "air_density", "steering_ratio")
-        _nonnegative(self, "m_unsprung", "h_rc", "C_roll", "rolling_resistance", "drag_area")
+                  "load_transfer_tau", "air_density", "steering_ratio", "width")
+        _nonnegative(self, "m_unsprung", "h_rc", "C_roll", "rolling_resistance", "drag_area",
+                     "overhang_front", "overhang_rear")
         n = type(self).__name__
         _check(n, "m_unsprung", self.m_unsprung, 4 * self.m_unsprung < self.m,
                f"< m/4 = {self.m / 4:g}")

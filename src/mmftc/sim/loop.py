@@ -80,6 +80,7 @@ def simulate(scenario: Scenario, controller: Controller, config: LoopConfig | No
     u_cmd_prev = np.zeros(6)
     held: dict[tuple[int, int], float] = {}
     controller.reset()
+    scenario.reset()
     sensors = scenario.spec.sensors
     rng = np.random.default_rng(sensors.seed) if sensors.any else None
     x_std = np.array([sensors.beta, sensors.gamma, sensors.alpha, sensors.alpha] + [sensors.kappa] * 4)
@@ -93,7 +94,7 @@ def simulate(scenario: Scenario, controller: Controller, config: LoopConfig | No
         mp = mp_cache.get(mu)
         if mp is None:
             mp = mp_cache[mu] = ModelParams.from_vehicle(veh, mu=mu)
-        d_drv = scenario.driver_steer(t)
+        d_drv = scenario.driver_steer(t, s)
         v_ref = scenario.target_speed(t)
         for i, e in enumerate(sched.events):
             if e.kind == "stuck" and e.value is None and e.active(t):

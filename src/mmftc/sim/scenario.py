@@ -103,7 +103,7 @@ class RoadSpec(_Spec):
 
 
 class SteerSpec(_Spec):
-    kind: Literal["constant", "step", "sine", "table", "sine_with_dwell"] = "constant"
+    kind: Literal["constant", "step", "sine", "table", "sine_with_dwell", "path"] = "constant"
     angle_deg: float = Field(0.0, ge=-90.0, le=90.0, description="amplitude, degrees")
     start: float = Field(0.0, ge=0.0, description="s")
     rise_time: float = Field(0.15, ge=0.0, description="ramp time of a step, or of a sine's offset, s")
@@ -113,9 +113,30 @@ class SteerSpec(_Spec):
     offset_deg: float = Field(0.0, ge=-90.0, le=90.0)
     table: list[tuple[float, float]] | None = Field(None, description="[[time, angle_deg], ...]")
     unit: Literal["road_wheel", "handwheel"] = "road_wheel"
+    # kind = "path": a pure-pursuit driver follows a path (mmftc.sim.paths)
+    path: Literal["iso3888-2", "circle", "points"] | None = Field(
+        None, description="kind = 'path': the ISO 3888-2 lane change, a circle, or your points")
+    direction: Literal["left", "right"] = "left"
+    radius: float | None = Field(None, gt=0.0, le=10_000.0, description="path = 'circle': radius, m")
+    points: list[tuple[float, float]] | None = Field(None, description="path = 'points': [[x, y], ...], m")
+    approach: float | None = Field(None, ge=0.0, le=1000.0,
+                                   description="straight before the track or circle, m")
+    extension: float = Field(1.5, ge=0.0, le=6.0,
+                             description="iso3888-2: how far the lane change reaches into each lane, m")
+    preview_time: float = Field(0.8, gt=0.0, le=5.0, description="driver preview time, s")
+    min_preview: float = Field(4.0, gt=0.0, le=100.0, description="driver's shortest preview distance, m")
 
     @model_validator(mode="after")
     def _needs(self):
+        if self.kind == "path":
+            if self.path is None:
+                raise ValueError("kind = 'path' needs path = 'iso3888-2', 'circle' or 'points'")
+            if self.path == "circle" and self.radius is None:
+                raise ValueError("path = 'circle' needs radius (m)")
+            if self.path == "points" and (not self.points or len(self.points) < 2):
+                raise ValueError("path = 'points' needs points with at least two [x, y] pairs")
+        elif self.path is not None:
+            raise ValueError(f"path is only used with kind = 'path' (kind is {self.kind!r})")
         if self.kind == "sine" and self.frequency is None:
             raise ValueError("kind = 'sine' needs frequency")
         if self.kind == "table":
@@ -231,12 +252,40 @@ class Scenario:
             out[1] = out[3] = r.mu_right
         return out
 
-    def driver_steer(self, t: float) -> float:
-        """The driver's steer as a road-wheel angle, rad."""
+    @property
+    def driver_needs_state(self) -> bool:
+        """True when the driver closes a loop on the vehicle's position (a path follower)."""
+        return bool(getattr(self.steer, "needs_state", False))
+
+    def reset(self) -> None:
+        """Forget the driver's memory of the last run (a path follower's place on its path)."""
+        if hasattr(self.steer, "reset"):
+            self.steer.reset()
+
+    def driver_steer(self, t: float, state=None) -> float:
+        """The driver's steer as a road-wheel angle, rad; a path-following driver reads the plant
+        state ``[X, Y, psi, vx, ...]``."""
+        if self.driver_needs_state:
+            return float(self.steer(t, state))
         return float(self.steer(t))
 
 
-def _build_steer(s: SteerSpec, steering_ratio: float):
+def _build_path(s: SteerSpec, body):
+    from mmftc.sim import paths
+    sign = 1 if s.direction == "left" else -1
+    if s.path == "iso3888-2":
+        path = paths.iso3888_2(body.width, approach=30.0 if s.approach is None else s.approach,
+                               extension=s.extension, direction=sign)
+    elif s.path == "circle":
+        path = paths.circle(s.radius, approach=10.0 if s.approach is None else s.approach, direction=sign)
+    else:
+        path = paths.from_points(s.points)
+    return paths.PathFollower(path, body.L, s.preview_time, s.min_preview)
+
+
+def _build_steer(s: SteerSpec, steering_ratio: float, body=None):
+    if s.kind == "path":
+        return _build_path(s, body)
     scale = math.radians(1.0) / (steering_ratio if s.unit == "handwheel" else 1.0)
     if s.kind == "constant":
         return manoeuvres.Constant(s.angle_deg * scale)
@@ -262,7 +311,7 @@ def build_scenario(spec: ScenarioSpec, source: str = "<memory>") -> Scenario:
             stability=override(veh.stability, spec.vehicle.stability, "vehicle.stability"),
             name=veh.name,
         )
-        steer = _build_steer(spec.steer, veh.body.steering_ratio)
+        steer = _build_steer(spec.steer, veh.body.steering_ratio, veh.body)
         modes = ModeSchedule(tuple((m.start, m.mode) for m in spec.modes)) if spec.modes else None
         events = []
         for i, f in enumerate(spec.faults):
