@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import time
 from pathlib import Path
 
 from mmftc.errors import UserInputError
@@ -278,6 +279,65 @@ def cmd_recognition(args: argparse.Namespace) -> int:
     return 0
 
 
+def _campaign_progress(stream=None):
+    stream = stream or sys.stderr
+    tty = stream.isatty()
+    state = {"last": -1.0}
+
+    def update(done: int, failed: int, total: int, eta: float | None) -> None:
+        now = time.monotonic()
+        if not tty and done < total and now - state["last"] < 10.0 and state["last"] >= 0:
+            return
+        state["last"] = now
+        left = "-" if eta is None else (f"{eta / 60:.0f} min" if eta >= 120 else f"{eta:.0f} s")
+        pct = int(100 * done / max(total, 1))
+        line = f"campaign [{'#' * (pct // 4):<25}] {done}/{total} done, {failed} failed, {left} left"
+        if tty:
+            stream.write("\r" + line + ("\n" if done >= total else ""))
+        else:
+            stream.write(line + "\n")
+        stream.flush()
+
+    return update
+
+
+def cmd_campaign(args: argparse.Namespace) -> int:
+    from mmftc.campaign import Campaign, load_campaign_file, write_summary
+
+    if args.workers is not None and args.workers < 1:
+        raise UserInputError(f"--workers = {args.workers} is not allowed: must be >= 1")
+    spec, folder = load_campaign_file(args.spec)
+    camp = Campaign(spec, args.out, folder)
+    workers = args.workers or os.cpu_count() or 1
+    where = f"the Dask cluster at {args.scheduler}" if args.scheduler else f"{workers} local worker(s)"
+    print(f"campaign {spec.name}: {len(camp.runs)} runs ({len(spec.controllers)} controllers) on {where}")
+    try:
+        counts = camp.run(workers=workers, scheduler=args.scheduler, retry_failed=args.retry_failed,
+                          progress=None if args.quiet else _campaign_progress())
+    except KeyboardInterrupt:
+        done = len(camp.done_rows())
+        print(f"\nmmftc: campaign stopped with {done}/{len(camp.runs)} runs written in {args.out}; "
+              "run the same command again to finish it", file=sys.stderr)
+        return 130
+    counts["workers"] = "dask" if args.scheduler else workers
+    written = camp.write_table(csv=args.csv)
+    rows = camp.rows()
+    written += write_summary(rows, Path(args.out), spec.name, counts, figures=not args.no_figures)
+    failed = sum(r.get("status") != "ok" for r in rows)
+    print(f"{len(rows)} runs written ({counts['ran']} run now in {counts['wall_s']:.1f} s, "
+          f"{counts['skipped']} already done), {failed} failed")
+    import json as _json
+    s = _json.loads((Path(args.out) / "summary.json").read_text())
+    for c, st in s["controllers"].items():
+        y = st["yaw_rate_error_max"] or {}
+        share = "-" if st["stable_share"] is None else f"{st['stable_share']:.3f}"
+        print(f"  {c:<12} stable {share}, yaw-rate error max p50 {y.get('p50', float('nan')):.4g} "
+              f"p90 {y.get('p90', float('nan')):.4g} rad/s")
+    for p in written:
+        print(f"  wrote {p}")
+    return 0
+
+
 def _float_list(text: str, name: str, low: float, high: float) -> list[float]:
     try:
         vals = [float(x) for x in text.split(",") if x.strip()]
@@ -324,6 +384,18 @@ def build_parser() -> argparse.ArgumentParser:
     bn.add_argument("--repeat", type=int, default=200)
     bn.add_argument("--quick", action="store_true", help="fewer sizes (for a smoke run)")
     bn.set_defaults(func=cmd_bench)
+
+    cp = sub.add_parser("campaign", help="run a fault-injection campaign (a TOML spec) in parallel, resumable")
+    cp.add_argument("spec", help="campaign spec file (TOML), or a name in campaigns/")
+    cp.add_argument("--out", "-o", required=True, help="output folder (run the same command again to resume)")
+    cp.add_argument("--workers", "-j", type=int, default=None, help="local worker processes (default: all cores; "
+                    "1 runs in this process)")
+    cp.add_argument("--scheduler", default=None, help="address of a Dask scheduler (tcp://host:8786) to run on")
+    cp.add_argument("--csv", action="store_true", help="also write results.csv")
+    cp.add_argument("--retry-failed", action="store_true", help="run the runs recorded as failed again")
+    cp.add_argument("--no-figures", action="store_true")
+    cp.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+    cp.set_defaults(func=cmd_campaign)
 
     s = sub.add_parser("scenarios", help="list the shipped scenarios")
     s.set_defaults(func=cmd_scenarios)

@@ -1,0 +1,356 @@
+"""Campaign specs (TOML): scenario families and ranges, expanded into runs.
+
+A campaign names the controllers to compare and one or more *families*.  A
+family starts from base scenarios (shipped names, or files relative to the spec
+file) and lists values for each axis; the runs are every combination
+(the Cartesian product) of the family's axes, times the controllers::
+
+    name = "smoke"
+    description = "..."
+    controllers = ["mmftcs", "mpc", "passive"]
+
+    [[families]]
+    name = "modes"
+    scenarios = ["step-steer-20"]      # the manoeuvre axis
+    speed = [20.0]                     # initial and target speed, m/s (default: the scenario's)
+    mu = [1.0]                         # road friction (default: the scenario's)
+    seed = [0]                         # sensor-noise seed (matters where the scenario has [sensors])
+    duration = 4.0                     # optional: shorten or lengthen every run, s
+
+    [[families.faults]]                # each entry adds its own combinations
+    kind = "mode"                      # mode | loss_of_effectiveness | offset | stuck | none
+    mode = [1, 2, 3]                   # kind = "mode": typical modes (Table 2)
+    onset = [1.0, 2.0]                 # s
+
+    [[families.faults]]
+    kind = "stuck"
+    actuators = ["T_fl", "delta_f"]    # each entry one single-actuator fault ("steer", "motors" for groups)
+    magnitude = ["held", 200.0]        # stuck: "held" (at its value at onset) or a value, SI units
+    onset = [1.0]
+
+``magnitude`` is sigma for loss of effectiveness, the additive offset Delta_u for
+``offset`` and the stuck value for ``stuck`` (N·m for torques, rad for steer).
+A campaign fault replaces the base scenario's own faults and modes; a family
+without faults runs the base scenarios as they are.
+
+Every generated scenario is validated before anything runs, so a bad value is
+reported with its family and axis, and nothing starts.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import itertools
+import json
+import math
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from mmftc.errors import UnknownNameError, UserInputError
+from mmftc.faults import resolve_actuators
+
+
+class _Spec(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class FaultAxis(_Spec):
+    kind: Literal["mode", "loss_of_effectiveness", "offset", "stuck", "none"]
+    mode: list[int] = Field(default_factory=list, description="kind = 'mode': typical modes 1..8")
+    actuators: list[str] = Field(default_factory=list, description="one entry per run: an actuator or group")
+    magnitude: list[float | Literal["held"]] = Field(default_factory=list)
+    onset: list[float] = Field(default_factory=lambda: [1.0])
+    end: float | None = Field(None, gt=0.0, description="when the fault ends, s (default: never)")
+
+    @field_validator("mode")
+    @classmethod
+    def _modes(cls, v):
+        for m in v:
+            if not 1 <= m <= 8:
+                raise ValueError(f"mode {m} is not a typical mode: allowed 1..8")
+        return v
+
+    @field_validator("onset")
+    @classmethod
+    def _onsets(cls, v):
+        if not v:
+            raise ValueError("give at least one onset time")
+        for t in v:
+            if not (math.isfinite(t) and t >= 0):
+                raise ValueError(f"onset {t!r} is not allowed: must be a time >= 0 s")
+        return v
+
+    @model_validator(mode="after")
+    def _needs(self):
+        k = self.kind
+        if k == "mode":
+            if not self.mode:
+                raise ValueError("kind = 'mode' needs mode = [...] (typical modes 1..8)")
+            if self.actuators or self.magnitude:
+                raise ValueError("kind = 'mode' takes mode and onset, not actuators or magnitude")
+        elif k == "none":
+            if self.mode or self.actuators or self.magnitude:
+                raise ValueError("kind = 'none' takes no mode, actuators or magnitude")
+        else:
+            if not self.actuators:
+                raise ValueError(f"kind = {k!r} needs actuators = [...]")
+            if self.mode:
+                raise ValueError(f"kind = {k!r} takes actuators and magnitude, not mode")
+            for a in self.actuators:
+                try:
+                    resolve_actuators(a)
+                except (UserInputError, UnknownNameError, ValueError) as e:
+                    raise ValueError(str(e)) from None
+            if k == "stuck":
+                if not self.magnitude:
+                    raise ValueError("kind = 'stuck' needs magnitude = [...]: 'held' or values in SI units")
+            elif not self.magnitude:
+                raise ValueError(f"kind = {k!r} needs magnitude = [...]")
+            for m in self.magnitude:
+                if m == "held":
+                    if k != "stuck":
+                        raise ValueError(f"magnitude 'held' is only for kind = 'stuck' (kind is {k!r})")
+                elif not math.isfinite(m):
+                    raise ValueError(f"magnitude {m!r} is not finite")
+                elif k == "loss_of_effectiveness" and not 0.0 <= m <= 1.0:
+                    raise ValueError(f"magnitude {m!r} is sigma for loss of effectiveness: allowed [0, 1]")
+        if self.end is not None and self.end <= max(self.onset):
+            raise ValueError(f"end = {self.end!r} must come after every onset")
+        return self
+
+
+class Family(_Spec):
+    name: str = Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")
+    scenarios: list[str] = Field(min_length=1, description="base scenarios: shipped names or .toml files")
+    speed: list[float] = Field(default_factory=list)
+    mu: list[float] = Field(default_factory=list)
+    seed: list[int] = Field(default_factory=list)
+    duration: float | None = Field(None, gt=0.0, le=600.0)
+    faults: list[FaultAxis] = Field(default_factory=list)
+
+    @field_validator("speed")
+    @classmethod
+    def _speeds(cls, v):
+        for x in v:
+            if not (math.isfinite(x) and 0.0 < x <= 80.0):
+                raise ValueError(f"speed {x!r} is not allowed: must be in (0, 80] m/s")
+        return v
+
+    @field_validator("mu")
+    @classmethod
+    def _mus(cls, v):
+        for x in v:
+            if not (math.isfinite(x) and 0.0 < x <= 1.5):
+                raise ValueError(f"mu {x!r} is not allowed: must be in (0, 1.5]")
+        return v
+
+    @field_validator("seed")
+    @classmethod
+    def _seeds(cls, v):
+        for x in v:
+            if x < 0:
+                raise ValueError(f"seed {x!r} is not allowed: must be >= 0")
+        return v
+
+
+class CampaignSpec(_Spec):
+    name: str = Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")
+    description: str = ""
+    controllers: list[str] = Field(min_length=1)
+    families: list[Family] = Field(min_length=1)
+
+    @model_validator(mode="after")
+    def _unique(self):
+        names = [f.name for f in self.families]
+        dup = {n for n in names if names.count(n) > 1}
+        if dup:
+            raise ValueError(f"family names must be unique (repeated: {', '.join(sorted(dup))})")
+        if len(set(self.controllers)) != len(self.controllers):
+            raise ValueError("controllers are listed more than once")
+        return self
+
+
+@dataclass(frozen=True)
+class Run:
+    """One scenario with one controller: everything a worker needs, as plain data."""
+
+    run_id: str
+    controller: str
+    scenario: dict
+    """The scenario as a dict (a parsed TOML), with the campaign's values applied."""
+    params: dict
+    """The axis values of this run (the columns that say what was varied)."""
+
+
+def _format(e: ValidationError, source: str) -> str:
+    parts = []
+    for err in e.errors():
+        loc = ".".join(str(p) for p in err["loc"]) or "(top level)"
+        msg = "is not a known field" if err["type"] == "extra_forbidden" else err["msg"]
+        inp = err.get("input")
+        shown = "" if err["type"] == "missing" or isinstance(inp, dict) else f" (got {inp!r})"
+        parts.append(f"{loc}: {msg}{shown}")
+    return f"{source}: invalid campaign: " + "; ".join(parts)
+
+
+def parse_campaign(data: dict, source: str = "<memory>") -> CampaignSpec:
+    from mmftc.control.base import controller_names
+    try:
+        spec = CampaignSpec.model_validate(data)
+    except ValidationError as e:
+        raise UserInputError(_format(e, source)) from None
+    known = controller_names()
+    for i, c in enumerate(spec.controllers):
+        if c not in known:
+            raise UserInputError(f"{source}: controllers[{i}] = {c!r} is not a controller: "
+                                 f"allowed {', '.join(known)}")
+    return spec
+
+
+def load_campaign_file(path: str | Path) -> tuple[CampaignSpec, Path]:
+    """A campaign spec from a file, or a shipped campaign by name; returns it with its folder."""
+    p = Path(path)
+    if not p.exists() and p.suffix != ".toml":
+        shipped = shipped_campaigns()
+        if str(path) in shipped:
+            p = shipped[str(path)]
+        else:
+            raise UnknownNameError("campaign", str(path), list(shipped))
+    try:
+        text = p.read_text()
+    except OSError as e:
+        raise UserInputError(f"cannot read campaign file {p}: {e.strerror}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise UserInputError(f"{p}: not valid TOML: {e}") from None
+    return parse_campaign(data, str(p)), p.resolve().parent
+
+
+def shipped_campaigns() -> dict[str, Path]:
+    """Campaigns in the repository's ``campaigns/`` folder (when run from a checkout)."""
+    here = Path(str(resources.files("mmftc"))).resolve()
+    for root in (here.parent.parent / "campaigns", Path.cwd() / "campaigns"):
+        if root.is_dir():
+            return {f.stem: f for f in sorted(root.glob("*.toml"))}
+    return {}
+
+
+def _base_scenario(name: str, folder: Path) -> tuple[dict, str]:
+    """The base scenario's TOML as a dict, and a short label for it."""
+    from mmftc.sim.scenario import _shipped_dir, shipped_scenarios
+    p = Path(name)
+    if p.suffix == ".toml":
+        f = p if p.is_absolute() else folder / p
+        try:
+            return tomllib.loads(f.read_text()), p.stem
+        except OSError as e:
+            raise UserInputError(f"cannot read scenario file {f}: {e.strerror}") from None
+        except tomllib.TOMLDecodeError as e:
+            raise UserInputError(f"{f}: not valid TOML: {e}") from None
+    known = shipped_scenarios()
+    if name not in known:
+        raise UnknownNameError("scenario", name, list(known))
+    return tomllib.loads((_shipped_dir() / f"{name}.toml").read_text()), name
+
+
+def _fault_cases(axes: list[FaultAxis]) -> list[dict]:
+    """Each fault case: its columns and what it puts in the scenario."""
+    if not axes:
+        return [{"fault_kind": "scenario", "fault_actuators": None, "fault_magnitude": None,
+                 "fault_onset": None, "mode": None, "_modes": None, "_faults": None}]
+    cases = []
+    for ax in axes:
+        if ax.kind == "none":
+            cases.append({"fault_kind": "none", "fault_actuators": None, "fault_magnitude": None,
+                          "fault_onset": None, "mode": 8, "_modes": [], "_faults": []})
+        elif ax.kind == "mode":
+            for m, t0 in itertools.product(ax.mode, ax.onset):
+                modes = [{"start": 0.0, "mode": 8}, {"start": t0, "mode": m}]
+                if ax.end is not None:
+                    modes.append({"start": ax.end, "mode": 8})
+                cases.append({"fault_kind": "mode", "fault_actuators": None, "fault_magnitude": None,
+                              "fault_onset": t0, "mode": m, "_modes": modes, "_faults": []})
+        else:
+            for a, mag, t0 in itertools.product(ax.actuators, ax.magnitude, ax.onset):
+                f = {"actuators": a, "kind": ax.kind, "start": t0}
+                if ax.end is not None:
+                    f["end"] = ax.end
+                if ax.kind == "loss_of_effectiveness":
+                    f["sigma"] = float(mag)
+                elif ax.kind == "offset":
+                    f["delta"] = float(mag)
+                elif mag != "held":
+                    f["value"] = float(mag)
+                cases.append({"fault_kind": ax.kind, "fault_actuators": a,
+                              "fault_magnitude": None if mag == "held" else float(mag),
+                              "fault_onset": t0, "mode": None, "_modes": [], "_faults": [f]})
+    return cases
+
+
+def _run_id(scenario: dict, controller: str) -> str:
+    blob = json.dumps({"scenario": scenario, "controller": controller}, sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def expand(spec: CampaignSpec, folder: Path | str = ".", validate: bool = True) -> list[Run]:
+    """Every run of the campaign, in a fixed order; each generated scenario validated."""
+    from mmftc.sim.scenario import parse_scenario
+    folder = Path(folder)
+    runs: list[Run] = []
+    seen: set[str] = set()
+    for fi, fam in enumerate(spec.families):
+        where = f"families[{fi}] ({fam.name})"
+        bases = []
+        for si, name in enumerate(fam.scenarios):
+            try:
+                bases.append(_base_scenario(name, folder))
+            except UserInputError as e:
+                raise UserInputError(f"{where}.scenarios[{si}]: {e}") from None
+        speeds = fam.speed or [None]
+        mus = fam.mu or [None]
+        seeds = fam.seed or [None]
+        for (base, label), v, mu, seed, case in itertools.product(bases, speeds, mus, seeds,
+                                                                   _fault_cases(fam.faults)):
+            d = copy.deepcopy(base)
+            if fam.duration is not None:
+                d.pop("steps", None)
+                d["duration"] = fam.duration
+            if v is not None:
+                d["speed"] = {"initial": v, "target": v}
+            if mu is not None:
+                road = dict(d.get("road", {}))
+                road.pop("mu_table", None)
+                road["mu"] = mu
+                d["road"] = road
+            if seed is not None:
+                d["sensors"] = dict(d.get("sensors", {}), seed=seed)
+            if case["_modes"] is not None:
+                d["modes"] = case["_modes"]
+                d["faults"] = case["_faults"]
+            sc_params = {"family": fam.name, "scenario": label, "speed": v if v is not None else
+                         d.get("speed", {}).get("initial"), "mu": mu, "seed": seed,
+                         **{k: c for k, c in case.items() if not k.startswith("_")}}
+            d["name"] = f"{label}"
+            if validate:
+                try:
+                    parse_scenario(d, f"{where} {label}")
+                except UserInputError as e:
+                    raise UserInputError(f"{e} (generated with {json.dumps(sc_params, default=str)})") from None
+            for c in spec.controllers:
+                rid = _run_id(d, c)
+                if rid in seen:     # two axes that produce the same scenario: run it once
+                    continue
+                seen.add(rid)
+                runs.append(Run(rid, c, d, {"run_id": rid, "controller": c, **sc_params}))
+    return runs
+
+
+def spec_hash(spec: CampaignSpec) -> str:
+    return hashlib.sha256(spec.model_dump_json().encode()).hexdigest()[:16]

@@ -1,0 +1,164 @@
+"""A campaign's summary: per controller the share of stable runs and metric percentiles, and plots.
+
+Written from the rows alone (``DIR/runs/*.json`` or ``results.parquet``):
+
+* ``summary.json`` -- ``{"campaign", "runs", "failed", "controllers": {name: {"runs",
+  "failed", "stable_share", <metric>: {"p50", "p90", "p99", "max"}}}, "by_family": ...}``,
+  percentiles over the runs that finished (failed runs have no metrics; a diverged run
+  counts as not stable and its metrics up to the divergence are included);
+* ``summary.md`` -- the same as tables;
+* ``figures/yaw_rate_error.png`` -- the distribution of the largest yaw-rate error per
+  controller, and ``figures/stable_vs_magnitude.png`` -- the stable share against the fault
+  magnitude for each fault kind with magnitudes.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from mmftc.sim.trajectory import atomic_write_json, atomic_write_text
+
+PERCENTILE_METRICS = ("yaw_rate_error_max", "yaw_rate_error_rms", "alpha_f_error_max", "sideslip_max",
+                      "slip_ratio_max", "slip_ratio_violation_s", "controller_step_us_median")
+PERCENTILES = (50, 90, 99)
+
+
+def _values(rows, key):
+    v = [r.get(key) for r in rows if r.get("status") == "ok"]
+    return np.array([x for x in v if isinstance(x, (int, float)) and not isinstance(x, bool)
+                     and math.isfinite(x)], dtype=float)
+
+
+def _stats(rows) -> dict:
+    ok = [r for r in rows if r.get("status") == "ok"]
+    out = {"runs": len(rows), "failed": len(rows) - len(ok),
+           "stable_share": (sum(bool(r.get("stable")) for r in ok) / len(ok)) if ok else None}
+    for m in PERCENTILE_METRICS:
+        v = _values(rows, m)
+        out[m] = ({f"p{p}": float(np.percentile(v, p)) for p in PERCENTILES} | {"max": float(v.max())}
+                  if v.size else None)
+    return out
+
+
+def summarise(rows: list[dict], name: str = "") -> dict:
+    by_c: dict[str, list] = defaultdict(list)
+    by_fc: dict[str, dict[str, list]] = defaultdict(lambda: defaultdict(list))
+    for r in rows:
+        by_c[r["controller"]].append(r)
+        by_fc[r.get("family", "")][r["controller"]].append(r)
+    return {
+        "campaign": name,
+        "runs": len(rows),
+        "failed": sum(r.get("status") != "ok" for r in rows),
+        "controllers": {c: _stats(rs) for c, rs in by_c.items()},
+        "by_family": {f: {c: {"runs": len(rs), "stable_share": _stats(rs)["stable_share"],
+                              "yaw_rate_error_max_p50": (_stats(rs)["yaw_rate_error_max"] or {}).get("p50")}
+                          for c, rs in d.items()} for f, d in by_fc.items()},
+    }
+
+
+def _fmt(x, spec=".4g"):
+    return "-" if x is None else format(x, spec)
+
+
+def summary_markdown(s: dict, wall: dict | None = None) -> str:
+    lines = [f"# Campaign {s['campaign']}", "",
+             f"{s['runs']} runs, {s['failed']} failed." + (
+                 f" {wall['ran']} run this time in {wall['wall_s']:.0f} s on {wall['workers']} "
+                 f"worker(s) ({wall['skipped']} already done)." if wall else ""), "",
+             "| controller | runs | failed | stable share | yaw-rate error max p50 / p90 / p99 / max (rad/s) "
+             "| yaw-rate error RMS p50 / p90 | alpha_f error max p50 / p90 (rad) | slip ratio max p90 |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for c, st in s["controllers"].items():
+        y, yr, af, k = (st[m] or {} for m in ("yaw_rate_error_max", "yaw_rate_error_rms",
+                                              "alpha_f_error_max", "slip_ratio_max"))
+        lines.append(f"| {c} | {st['runs']} | {st['failed']} | {_fmt(st['stable_share'], '.3f')} | "
+                     f"{_fmt(y.get('p50'))} / {_fmt(y.get('p90'))} / {_fmt(y.get('p99'))} / {_fmt(y.get('max'))} | "
+                     f"{_fmt(yr.get('p50'))} / {_fmt(yr.get('p90'))} | {_fmt(af.get('p50'))} / {_fmt(af.get('p90'))} | "
+                     f"{_fmt(k.get('p90'))} |")
+    lines += ["", "Stable share and median largest yaw-rate error by family:", "",
+              "| family | controller | runs | stable share | yaw-rate error max p50 |", "| --- | --- | --- | --- | --- |"]
+    for f, d in s["by_family"].items():
+        for c, st in d.items():
+            lines.append(f"| {f} | {c} | {st['runs']} | {_fmt(st['stable_share'], '.3f')} | "
+                         f"{_fmt(st['yaw_rate_error_max_p50'])} |")
+    lines += ["", "![yaw-rate error](figures/yaw_rate_error.png)", "",
+              "![stable share against fault magnitude](figures/stable_vs_magnitude.png)", ""]
+    return "\n".join(lines)
+
+
+def plot_summary(rows: list[dict], folder: Path) -> list[Path]:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    folder.mkdir(parents=True, exist_ok=True)
+    controllers = list(dict.fromkeys(r["controller"] for r in rows))
+    written = []
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    data = [np.maximum(_values([r for r in rows if r["controller"] == c], "yaw_rate_error_max"), 1e-6)
+            for c in controllers]
+    keep = [i for i, d in enumerate(data) if d.size]
+    if keep:
+        ax.boxplot([data[i] for i in keep], whis=(1, 99), showfliers=True)
+        ax.set_xticks(range(1, len(keep) + 1), [controllers[i] for i in keep])
+    ax.set_yscale("log")
+    ax.set_ylabel("largest |γ − γ_r| of a run (rad/s)")
+    ax.set_title(f"Yaw-rate error over {len(rows)} runs (whiskers 1–99 %)")
+    ax.grid(True, which="both", alpha=0.3)
+    p = folder / "yaw_rate_error.png"
+    _save(fig, p)
+    written.append(p)
+
+    kinds = sorted({r.get("fault_kind") for r in rows
+                    if r.get("fault_magnitude") is not None and r.get("fault_kind")})
+    fig, axes = plt.subplots(1, max(1, len(kinds)), figsize=(4.2 * max(1, len(kinds)), 3.6), squeeze=False)
+    for ax, kind in zip(axes[0], kinds or [None]):
+        if kind is None:
+            ax.text(0.5, 0.5, "no fault magnitudes in this campaign", ha="center", va="center")
+            continue
+        for c in controllers:
+            sel = [r for r in rows if r["controller"] == c and r.get("fault_kind") == kind
+                   and r.get("status") == "ok" and r.get("fault_magnitude") is not None]
+            mags = sorted({r["fault_magnitude"] for r in sel})
+            share = [np.mean([bool(r["stable"]) for r in sel if r["fault_magnitude"] == m]) for m in mags]
+            ax.plot(mags, share, marker="o", label=c)
+        ax.set_title(kind.replace("_", " "))
+        ax.set_xlabel("σ" if kind == "loss_of_effectiveness" else "magnitude (SI)")
+        ax.set_ylim(-0.05, 1.05)
+        ax.grid(True, alpha=0.3)
+    axes[0][0].set_ylabel("share of stable runs")
+    axes[0][0].legend(fontsize=8)
+    p = folder / "stable_vs_magnitude.png"
+    _save(fig, p)
+    written.append(p)
+    return written
+
+
+def _save(fig, path: Path) -> None:
+    import os
+
+    import matplotlib.pyplot as plt
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.png")
+    fig.tight_layout()
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def write_summary(rows: list[dict], out: Path, name: str, wall: dict | None = None,
+                  figures: bool = True) -> list[Path]:
+    s = summarise(rows, name)
+    if wall:
+        s["last_session"] = wall
+    atomic_write_json(out / "summary.json", s)
+    atomic_write_text(out / "summary.md", summary_markdown(s, wall))
+    written = [out / "summary.json", out / "summary.md"]
+    if figures and rows:
+        written += plot_summary(rows, out / "figures")
+    return written
