@@ -270,7 +270,7 @@ def _run_dask(todo: list[Run], scheduler: str, finished) -> None:
     except ImportError:
         raise UserInputError("--scheduler needs Dask distributed: pip install 'mmftc[cluster]'") from None
     try:
-        client = Client(scheduler, timeout="10s")
+        client = Client(scheduler, timeout="5s")
     except (OSError, TimeoutError) as e:
         raise UserInputError(f"--scheduler {scheduler}: cannot connect to a Dask scheduler there ({e})") from None
     try:
