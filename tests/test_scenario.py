@@ -138,3 +138,17 @@ def test_the_shipped_sine_with_dwell_passes_with_the_passive_car():
     assert sc.driver_steer(0.5 + 0.25 / 0.7) == pytest.approx(math.radians(85.0 / 16.0))
     c = sine_with_dwell_criteria(simulate(sc, PassiveController(sc.vehicle, sc.Ts)), sc.steer)
     assert c["passes"] and c["yaw_rate_ratio_1_00"] < 0.35 and c["lateral_displacement_1_07"] > 1.83
+
+
+def test_sine_with_dwell_criteria_of_a_car_that_does_not_turn():
+    """Found by the 1674-run campaign: a dead front steer gives no yaw rate at all; the ratios
+    are undefined (None), and the test is failed, not a division by zero."""
+    from mmftc.sim.manoeuvres import SineWithDwell
+    from mmftc.sim.metrics import sine_with_dwell_criteria
+    from mmftc.sim.trajectory import Trajectory
+    m = SineWithDwell(0.05, 0.7, 0.5, 0.5)
+    t = np.arange(0, 6.0, 0.05)
+    z = np.zeros_like(t)
+    c = sine_with_dwell_criteria(Trajectory({"t": t, "gamma": z, "X": 20 * t, "Y": z, "psi": z}), m)
+    assert c["yaw_rate_ratio_1_00"] is None and c["yaw_rate_ratio_1_75"] is None
+    assert c["passes"] is False and c["lateral_displacement_1_07"] == 0.0

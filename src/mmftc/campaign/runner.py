@@ -36,7 +36,7 @@ from pathlib import Path
 
 from mmftc.campaign.spec import CampaignSpec, Run, expand, spec_hash
 from mmftc.errors import UserInputError
-from mmftc.sim.trajectory import atomic_write_json, atomic_write_text
+from mmftc.sim.trajectory import atomic_write_json
 
 BLAS_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
@@ -62,6 +62,9 @@ def execute_run(run: Run | dict) -> dict:
         row.update(compute_metrics(traj))
         row.update(switching_jumps(traj))
         row.update(manoeuvre_criteria(traj, scenario))
+        lim = scenario.vehicle.stability
+        row["in_stable_range"] = bool(row["stable"] and row["sideslip_max"] <= lim.sideslip
+                                      and row["slip_ratio_violation_s"] == 0.0)
         row["steps_run"] = len(traj)
         row["divergence_reason"] = traj.meta.get("divergence_reason", "")
         row["qp_fallbacks"] = int(np.sum(traj["ctrl_status"] > 0)) if "ctrl_status" in traj else 0

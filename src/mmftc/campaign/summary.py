@@ -3,9 +3,13 @@
 Written from the rows alone (``DIR/runs/*.json`` or ``results.parquet``):
 
 * ``summary.json`` -- ``{"campaign", "runs", "failed", "controllers": {name: {"runs",
-  "failed", "stable_share", <metric>: {"p50", "p90", "p99", "max"}}}, "by_family": ...}``,
-  percentiles over the runs that finished (failed runs have no metrics; a diverged run
-  counts as not stable and its metrics up to the divergence are included);
+  "failed", "stable_share", "in_stable_range_share", "dlc_pass_share", "swd_pass_share",
+  <metric>: {"p50", "p90", "p99", "max"}}}, "by_family": ...}``, shares and percentiles over
+  the runs that finished (failed runs have no metrics; a diverged run counts as not stable and
+  its metrics up to the divergence are included).  ``stable`` is the contract's (no
+  divergence: |beta| < 30 deg, |gamma| < 3 rad/s, finite state); ``in_stable_range`` is
+  stricter: stable, |beta| within the vehicle's sideslip limit (5 deg) and no |kappa| ever
+  beyond its stable range (0.1); the pass shares count the runs of that manoeuvre;
 * ``summary.md`` -- the same as tables;
 * ``figures/yaw_rate_error.png`` -- the distribution of the largest yaw-rate error per
   controller, and ``figures/stable_vs_magnitude.png`` -- the stable share against the fault
@@ -33,15 +37,30 @@ def _values(rows, key):
                      and math.isfinite(x)], dtype=float)
 
 
+def _share(rows, key):
+    v = [bool(r[key]) for r in rows if r.get("status") == "ok" and r.get(key) is not None]
+    return (sum(v) / len(v)) if v else None
+
+
 def _stats(rows) -> dict:
     ok = [r for r in rows if r.get("status") == "ok"]
-    out = {"runs": len(rows), "failed": len(rows) - len(ok),
-           "stable_share": (sum(bool(r.get("stable")) for r in ok) / len(ok)) if ok else None}
+    out = {"runs": len(rows), "failed": len(rows) - len(ok), "stable_share": _share(rows, "stable"),
+           "in_stable_range_share": _share(rows, "in_stable_range"),
+           "dlc_pass_share": _share(rows, "dlc_passes"), "swd_pass_share": _share(rows, "swd_passes")}
     for m in PERCENTILE_METRICS:
         v = _values(rows, m)
         out[m] = ({f"p{p}": float(np.percentile(v, p)) for p in PERCENTILES} | {"max": float(v.max())}
                   if v.size else None)
     return out
+
+
+def _family_stats(rows) -> dict:
+    st = _stats(rows)
+    return {"runs": st["runs"], "stable_share": st["stable_share"],
+            "in_stable_range_share": st["in_stable_range_share"], "dlc_pass_share": st["dlc_pass_share"],
+            "swd_pass_share": st["swd_pass_share"],
+            "yaw_rate_error_max_p50": (st["yaw_rate_error_max"] or {}).get("p50"),
+            "yaw_rate_error_max_p90": (st["yaw_rate_error_max"] or {}).get("p90")}
 
 
 def summarise(rows: list[dict], name: str = "") -> dict:
@@ -54,10 +73,9 @@ def summarise(rows: list[dict], name: str = "") -> dict:
         "campaign": name,
         "runs": len(rows),
         "failed": sum(r.get("status") != "ok" for r in rows),
+        "run_seconds_total": float(sum(r.get("wall_s") or 0.0 for r in rows)),
         "controllers": {c: _stats(rs) for c, rs in by_c.items()},
-        "by_family": {f: {c: {"runs": len(rs), "stable_share": _stats(rs)["stable_share"],
-                              "yaw_rate_error_max_p50": (_stats(rs)["yaw_rate_error_max"] or {}).get("p50")}
-                          for c, rs in d.items()} for f, d in by_fc.items()},
+        "by_family": {f: {c: _family_stats(rs) for c, rs in d.items()} for f, d in by_fc.items()},
     }
 
 
@@ -67,25 +85,30 @@ def _fmt(x, spec=".4g"):
 
 def summary_markdown(s: dict, wall: dict | None = None) -> str:
     lines = [f"# Campaign {s['campaign']}", "",
-             f"{s['runs']} runs, {s['failed']} failed." + (
+             f"{s['runs']} runs, {s['failed']} failed; {s.get('run_seconds_total', 0):.0f} s of run time "
+             "in all (the sum over runs of each run's wall time)." + (
                  f" {wall['ran']} run this time in {wall['wall_s']:.0f} s on {wall['workers']} "
                  f"worker(s) ({wall['skipped']} already done)." if wall else ""), "",
-             "| controller | runs | failed | stable share | yaw-rate error max p50 / p90 / p99 / max (rad/s) "
+             "| controller | runs | failed | stable share | in stable range | yaw-rate error max p50 / p90 / p99 / max (rad/s) "
              "| yaw-rate error RMS p50 / p90 | alpha_f error max p50 / p90 (rad) | slip ratio max p90 |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for c, st in s["controllers"].items():
         y, yr, af, k = (st[m] or {} for m in ("yaw_rate_error_max", "yaw_rate_error_rms",
                                               "alpha_f_error_max", "slip_ratio_max"))
         lines.append(f"| {c} | {st['runs']} | {st['failed']} | {_fmt(st['stable_share'], '.3f')} | "
+                     f"{_fmt(st['in_stable_range_share'], '.3f')} | "
                      f"{_fmt(y.get('p50'))} / {_fmt(y.get('p90'))} / {_fmt(y.get('p99'))} / {_fmt(y.get('max'))} | "
                      f"{_fmt(yr.get('p50'))} / {_fmt(yr.get('p90'))} | {_fmt(af.get('p50'))} / {_fmt(af.get('p90'))} | "
                      f"{_fmt(k.get('p90'))} |")
-    lines += ["", "Stable share and median largest yaw-rate error by family:", "",
-              "| family | controller | runs | stable share | yaw-rate error max p50 |", "| --- | --- | --- | --- | --- |"]
+    lines += ["", "By family (the pass shares count the runs of that manoeuvre):", "",
+              "| family | controller | runs | stable share | in stable range | ISO 3888-2 pass | sine-with-dwell pass "
+              "| yaw-rate error max p50 / p90 |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for f, d in s["by_family"].items():
         for c, st in d.items():
             lines.append(f"| {f} | {c} | {st['runs']} | {_fmt(st['stable_share'], '.3f')} | "
-                         f"{_fmt(st['yaw_rate_error_max_p50'])} |")
+                         f"{_fmt(st['in_stable_range_share'], '.3f')} | {_fmt(st['dlc_pass_share'], '.3f')} | "
+                         f"{_fmt(st['swd_pass_share'], '.3f')} | "
+                         f"{_fmt(st['yaw_rate_error_max_p50'])} / {_fmt(st['yaw_rate_error_max_p90'])} |")
     lines += ["", "![yaw-rate error](figures/yaw_rate_error.png)", "",
               "![stable share against fault magnitude](figures/stable_vs_magnitude.png)", ""]
     return "\n".join(lines)
@@ -117,23 +140,33 @@ def plot_summary(rows: list[dict], folder: Path) -> list[Path]:
 
     kinds = sorted({r.get("fault_kind") for r in rows
                     if r.get("fault_magnitude") is not None and r.get("fault_kind")})
-    fig, axes = plt.subplots(1, max(1, len(kinds)), figsize=(4.2 * max(1, len(kinds)), 3.6), squeeze=False)
-    for ax, kind in zip(axes[0], kinds or [None]):
+    ncol = max(1, len(kinds))
+    fig, axes = plt.subplots(2, ncol, figsize=(4.4 * ncol, 6.4), squeeze=False, sharex="col")
+    for j, kind in enumerate(kinds or [None]):
+        top, bottom = axes[0][j], axes[1][j]
         if kind is None:
-            ax.text(0.5, 0.5, "no fault magnitudes in this campaign", ha="center", va="center")
+            top.text(0.5, 0.5, "no fault magnitudes in this campaign", ha="center", va="center")
             continue
-        for c in controllers:
+        for ci, c in enumerate(controllers):
             sel = [r for r in rows if r["controller"] == c and r.get("fault_kind") == kind
                    and r.get("status") == "ok" and r.get("fault_magnitude") is not None]
             mags = sorted({r["fault_magnitude"] for r in sel})
-            share = [np.mean([bool(r["stable"]) for r in sel if r["fault_magnitude"] == m]) for m in mags]
-            ax.plot(mags, share, marker="o", label=c)
-        ax.set_title(kind.replace("_", " "))
-        ax.set_xlabel("σ" if kind == "loss_of_effectiveness" else "magnitude (SI)")
-        ax.set_ylim(-0.05, 1.05)
-        ax.grid(True, alpha=0.3)
-    axes[0][0].set_ylabel("share of stable runs")
-    axes[0][0].legend(fontsize=8)
+            at = [[r for r in sel if r["fault_magnitude"] == m] for m in mags]
+            col = f"C{ci}"
+            top.plot(mags, [np.mean([bool(r["stable"]) for r in g]) for g in at], marker="o", color=col,
+                     label=f"{c}: stable")
+            top.plot(mags, [np.mean([bool(r.get("in_stable_range")) for r in g]) for g in at], marker="s",
+                     ls="--", color=col, label=f"{c}: in stable range")
+            bottom.plot(mags, [np.median([r["yaw_rate_error_max"] for r in g]) for g in at], marker="o",
+                        color=col, label=c)
+        top.set_title(kind.replace("_", " "))
+        bottom.set_xlabel("σ (1 = healthy)" if kind == "loss_of_effectiveness" else "magnitude (SI)")
+        top.set_ylim(-0.05, 1.05)
+        top.grid(True, alpha=0.3)
+        bottom.grid(True, alpha=0.3)
+    axes[0][0].set_ylabel("share of runs")
+    axes[1][0].set_ylabel("median largest |γ − γ_r| (rad/s)")
+    axes[0][0].legend(fontsize=7)
     p = folder / "stable_vs_magnitude.png"
     _save(fig, p)
     written.append(p)

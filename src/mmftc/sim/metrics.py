@@ -121,7 +121,8 @@ def sine_with_dwell_criteria(traj: Trajectory, manoeuvre) -> dict:
 
     * ``yaw_rate_ratio_1_00``, ``yaw_rate_ratio_1_75``: the yaw rate 1.00 s and 1.75 s after the
       completion of steer over the first local peak of yaw rate after the steer changes sign
-      (limits 0.35 and 0.20);
+      (limits 0.35 and 0.20); None when the yaw rate never turns the other way (a vehicle that
+      does not respond to the steer, e.g. with a dead front steer: it fails the test);
     * ``lateral_displacement_1_07``: how far the CG has moved sideways, in the direction of the
       first steer, 1.07 s after the beginning of steer (at least 1.83 m for a vehicle of up to
       3500 kg, at amplitudes of 5A and above);
@@ -138,8 +139,11 @@ def sine_with_dwell_criteria(traj: Trajectory, manoeuvre) -> dict:
                 "lateral_displacement_1_07": None, "passes": None}
     second = -sign * g[after]                         # the second lobe turns the other way
     peak = -sign * float(second.max())
-    r100 = float(np.interp(cos + 1.00, t, g)) / peak
-    r175 = float(np.interp(cos + 1.75, t, g)) / peak
+    if float(second.max()) <= 1e-9:   # no second lobe (e.g. a dead steer): the ratios are undefined
+        r100 = r175 = None
+    else:
+        r100 = float(np.interp(cos + 1.00, t, g)) / peak
+        r175 = float(np.interp(cos + 1.75, t, g)) / peak
     # sideways displacement in the initial heading frame, in the direction of the first steer
     psi0 = float(np.interp(manoeuvre.start, t, traj["psi"]))
     X0, Y0 = float(np.interp(manoeuvre.start, t, traj["X"])), float(np.interp(manoeuvre.start, t, traj["Y"]))
@@ -148,4 +152,4 @@ def sine_with_dwell_criteria(traj: Trajectory, manoeuvre) -> dict:
     lateral = sign * (-np.sin(psi0) * dX + np.cos(psi0) * dY)
     return {"yaw_rate_peak": peak, "yaw_rate_ratio_1_00": r100, "yaw_rate_ratio_1_75": r175,
             "lateral_displacement_1_07": float(lateral),
-            "passes": bool(r100 <= 0.35 and r175 <= 0.20 and lateral >= 1.83)}
+            "passes": bool(r100 is not None and r100 <= 0.35 and r175 <= 0.20 and lateral >= 1.83)}
