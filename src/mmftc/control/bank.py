@@ -34,6 +34,10 @@ class BankConfig:
     stiffness: str = "secant"
     """'secant': eqs. (4), (6) with the Magic Formula's F(x)/x at the measured slips, so the model's
     forces are right at the operating point; 'origin': the slopes at zero slip."""
+    compiled: bool = True
+    """Assemble every mode's QP in one numba-compiled call and skip the solver where the
+    unconstrained optimum is feasible (``fastqp.py``); False: each mode's ``LQRMPC.solve``, the
+    numpy reference (the same commands to round-off, tested)."""
 
     def __post_init__(self) -> None:
         if self.stiffness not in ("secant", "origin"):
@@ -45,7 +49,8 @@ class StepContext:
     """What every mode's controller shares at one sample."""
 
     model: StepModel
-    mp: ModelParams
+    mp: ModelParams | None
+    """The linearised model's constants (None on the compiled path, which does not build them)."""
     xi0: np.ndarray
     xi_ref: np.ndarray
     ref: np.ndarray
@@ -71,6 +76,14 @@ class ControllerBank:
         self.observer = StuckFaultObserver(self.scaling, vehicle.limits.u_max, self.config.observer)
         self._designs: dict[tuple, LQRDesign] = {}
         self._static_mp: dict[float, ModelParams] = {}
+        from mmftc.control import fastqp
+        self._fast = fastqp if (self.config.compiled and fastqp.AVAILABLE) else None
+        self._fast_ws: dict[int, object] = {}
+        self._fast_stack: dict[tuple, tuple] = {}
+        self._Fd = np.ascontiguousarray(np.diag(self.config.mpc.Fm))
+        from mmftc.control import fastlin
+        self._lin = fastlin if self._fast is not None else None
+        self._lin_p = fastlin.pack(vehicle) if self._lin is not None else None
 
     # ------------------------------------------------------------------
     def design(self, mode: int, v: float, mu: float) -> LQRDesign:
@@ -94,8 +107,19 @@ class ControllerBank:
         return mp
 
     def prepare(self, obs) -> StepContext:
-        """Linearise at the measured state; take it and the reference into xi coordinates."""
+        """Linearise at the measured state; take it and the reference into xi coordinates.
+        (Compiled, ``fastlin.py``, when ``BankConfig.compiled``: then ``StepContext.mp`` is None.)"""
         x = np.asarray(obs.x, dtype=float)
+        if self._lin is not None:
+            Phi, Bxi, g = np.empty((8, 8)), np.empty((8, 6)), np.empty(8)
+            xi0, xi_ref, steer = np.empty(8), np.empty(8), np.empty(2)
+            self._lin.linearise(self._lin_p, x, float(obs.v), float(obs.ax), float(obs.ay), float(obs.mu),
+                                float(self.Ts), bool(self.config.loads_from_imu),
+                                self.config.stiffness == "secant", np.asarray(obs.ref, dtype=float),
+                                Phi, Bxi, g, xi0, xi_ref, steer)
+            return StepContext(model=StepModel(Phi=Phi, B_xi=Bxi, g=g, v=float(obs.v)), mp=None, xi0=xi0,
+                               xi_ref=xi_ref, ref=np.asarray(obs.ref, dtype=float), steer_now=steer,
+                               v=float(obs.v), mu=float(obs.mu))
         fz = quasi_static_loads(obs.ax, obs.ay, self.vehicle.body) if self.config.loads_from_imu else None
         if fz is None and self.config.stiffness == "origin":
             mp = self._static(obs.mu)
@@ -116,10 +140,54 @@ class ControllerBank:
     def solve(self, ctx: StepContext, modes: Iterable[int], delta_hat) -> dict[int, MPCResult]:
         out = {}
         pred = predict_free(ctx.model, ctx.xi0, self.config.mpc.horizon)
+        if self._fast is not None:
+            return self._solve_compiled(ctx, list(modes), delta_hat, pred)
         for n in modes:
             d = self.design(n, ctx.v, ctx.mu)
             out[n] = self.controllers[n].solve(ctx.model, d, ctx.xi0, ctx.ref, ctx.xi_ref,
                                                ctx.steer_now, delta_hat, pred)
+        return out
+
+    def _solve_compiled(self, ctx: StepContext, modes: list[int], delta_hat, pred) -> dict[int, MPCResult]:
+        """All modes' QPs in one compiled call; DAQP only where a constraint is active."""
+        from mmftc.control.lqr_mpc import STATUS_OK
+        cfg = self.config.mpc
+        if not modes:
+            return {}
+        keys = tuple(modes)
+        v_key = (keys, max(round(ctx.v / cfg.speed_step) * cfg.speed_step, cfg.speed_step), round(ctx.mu, 3))
+        stack = self._fast_stack.get(v_key)
+        if stack is None:
+            SIG = np.array([self.controllers[n]._sig for n in modes])
+            MASK = np.array([self.controllers[n]._mask for n in modes], dtype=float)
+            PP = np.array([self.design(n, ctx.v, ctx.mu).P for n in modes])
+            stack = self._fast_stack[v_key] = (SIG, MASK, PP)
+        SIG, MASK, PP = stack
+        ws = self._fast_ws.get(len(modes))
+        if ws is None:
+            ws = self._fast_ws[len(modes)] = self._fast.BankWorkspace(len(modes), cfg.horizon, cfg.soft_constraints)
+        k = self.controllers[modes[0]]._k
+        lims6 = k["lims"][:6]
+        dh = np.asarray(delta_hat, dtype=float)
+        self._fast.assemble_all(pred.Ew, pred.e0, pred.Tw, pred.t0, ctx.ref, ctx.xi_ref,
+                                np.asarray(ctx.steer_now, dtype=float), dh, k["sx"], k["su"], k["q"],
+                                self._Fd, k["umax"], k["step"], lims6,
+                                float(cfg.slack_quadratic), float(cfg.slack_linear), SIG, MASK, PP,
+                                ws.H, ws.F, ws.A, ws.BHI, ws.BLO, ws.ZU, ws.LO, ws.HI, ws.FEAS, ws.L, ws.y)
+        su, n_u = k["su"], ws.n_u
+        out = {}
+        for i, n in enumerate(modes):
+            if ws.FEAS[i]:
+                u = ws.ZU[i, :6] * su
+                out[n] = MPCResult(u=np.clip(u, ws.LO[i], ws.HI[i]), status=STATUS_OK, slack=0.0, iterations=0)
+                continue
+            ctrl = self.controllers[n]
+            z, status, iters = ctrl._qp(ws.H[i], ws.F[i], ws.A[i], ws.BHI[i], ws.BLO[i])
+            if status != STATUS_OK:
+                z = np.concatenate([np.clip(ws.ZU[i], ws.BLO[i, :n_u], ws.BHI[i, :n_u]), np.zeros(ws.n - n_u)])
+            slack = float(np.max(z[n_u:ws.n])) if ws.n > n_u else 0.0
+            out[n] = MPCResult(u=np.clip(z[:6] * su, ws.LO[i], ws.HI[i]), status=status,
+                               slack=max(slack, 0.0), iterations=iters)
         return out
 
     def reset(self) -> None:

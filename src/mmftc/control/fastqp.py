@@ -1,0 +1,232 @@
+"""The bank's eight QPs assembled in one compiled call, and the ones that need no solver skipped.
+
+``LQRMPC.solve`` (``lqr_mpc.py``) is the readable reference: it builds one mode's condensed QP
+with numpy and solves it with DAQP.  At horizon 2 that QP has 12 inputs and 4 slacks, so
+numpy's per-call overhead (about 40 small array operations, ~80 µs a mode) and the DAQP call
+(~25 µs) dominate the MMFTCS step.  :func:`assemble_all` builds exactly the same QP data for
+every mode in one numba-compiled loop, and also returns each mode's *unconstrained* optimum
+``z_u = -H_uu^{-1} f_u`` (slacks at zero) and whether it satisfies every constraint.  When it
+does, it is the QP's solution (the problem is convex; at zero slack the slack bounds are
+active with multiplier ``slack_linear > 0`` and every other constraint is inactive, so the
+KKT conditions hold), and the solver is not called; otherwise the bank hands the assembled
+data to the mode's DAQP workspace, as the reference does.  A test checks that the bank gives
+the reference's commands to round-off, in every mode, on random states with and without
+active constraints.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+try:  # numba is a dependency, but the reference path must work without it
+    from numba import njit
+    AVAILABLE = True
+except ImportError:  # pragma: no cover
+    AVAILABLE = False
+
+    def njit(*a, **k):
+        def deco(f):
+            return f
+        return deco if not (a and callable(a[0])) else a[0]
+
+INF = 1e30
+
+
+@njit(cache=True)
+def _cholesky_solve(Hm, b, n, L, y):
+    """Solve Hm[:n, :n] x = b (symmetric positive definite) by Cholesky; False if not SPD."""
+    for i in range(n):
+        for j in range(i + 1):
+            s = Hm[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            if i == j:
+                if s <= 0.0:
+                    return False
+                L[i, i] = np.sqrt(s)
+            else:
+                L[i, j] = s / L[j, j]
+    for i in range(n):
+        s = b[i]
+        for k in range(i):
+            s -= L[i, k] * y[k]
+        y[i] = s / L[i, i]
+    for i in range(n - 1, -1, -1):
+        s = y[i]
+        for k in range(i + 1, n):
+            s -= L[k, i] * y[k]
+        y[i] = s / L[i, i]
+    return True
+
+
+@njit(cache=True)
+def assemble_all(Ew, e0, Tw, t0, ref, xi_ref, steer_now, dhat,
+                 sx, su, q, Fd, umax, step, lims, slack_q, slack_l,
+                 SIG, MASK, PP,
+                 H, F, A, BHI, BLO, ZU, LO, HI, FEAS, L, y):
+    """Fill the QP data of every mode (see the module docstring); shapes:
+
+    Ew (rho, 8, n_u), e0 (rho, 8), Tw (8, n_u), t0 (8): the shared prediction (unscaled);
+    SIG, MASK (M, 6), PP (M, 8, 8): each mode's sigma, stuck-offset mask and terminal weight;
+    out: H (M, n, n), F (M, n), A (M, m, n), BHI, BLO (M, n + m), ZU (M, n_u) the unconstrained
+    scaled inputs, LO, HI (M, 6) the first step's command bounds, FEAS (M) the feasibility of ZU.
+    n = n_u + n_slack, m = 2 (rho - 1) + 2 * 6 rho (soft rows) or 2 (rho - 1) without slack.
+    """
+    rho = e0.shape[0]
+    n_u = 6 * rho
+    M = SIG.shape[0]
+    n = H.shape[1]
+    n_slack = n - n_u
+    m_rate = 2 * (rho - 1)
+    Eu = np.empty((rho, 8, n_u))
+    c = np.empty((rho, 8))
+    Tu = np.empty((8, n_u))
+    tc = np.empty(8)
+    PT = np.empty((8, n_u))
+    dbig = np.empty(n_u)
+    dh = np.empty(6)
+    lo = np.empty(n_u)
+    hi = np.empty(n_u)
+    for mo in range(M):
+        for a in range(6):
+            dh[a] = dhat[a] if MASK[mo, a] > 0.5 else 0.0
+        for j in range(rho):
+            for a in range(6):
+                dbig[6 * j + a] = SIG[mo, a] * su[a]
+        # tracking errors e_j = Eu[j] u_s + c[j]; terminal Tu u_s + tc (scaled)
+        for j in range(rho):
+            for i in range(8):
+                s = e0[j, i] - ref[i]
+                for nn in range(n_u):
+                    s += Ew[j, i, nn] * dh[nn % 6]
+                    Eu[j, i, nn] = Ew[j, i, nn] * dbig[nn] / sx[i]
+                c[j, i] = s / sx[i]
+        for i in range(8):
+            s = t0[i] - xi_ref[i]
+            for nn in range(n_u):
+                s += Tw[i, nn] * dh[nn % 6]
+                Tu[i, nn] = Tw[i, nn] * dbig[nn] / sx[i]
+            tc[i] = s / sx[i]
+        for i in range(8):
+            for nn in range(n_u):
+                s = 0.0
+                for k in range(8):
+                    s += PP[mo, i, k] * Tu[k, nn]
+                PT[i, nn] = s
+        for r in range(n):
+            F[mo, r] = 0.0
+            for cc in range(n):
+                H[mo, r, cc] = 0.0
+        for r in range(n_u):
+            for cc in range(r, n_u):
+                s = 0.0
+                for j in range(rho):
+                    for i in range(8):
+                        s += Eu[j, i, r] * q[i] * Eu[j, i, cc]
+                for i in range(8):
+                    s += Tu[i, r] * PT[i, cc]
+                if r == cc:
+                    s += Fd[r % 6]
+                H[mo, r, cc] = 2.0 * s
+                H[mo, cc, r] = 2.0 * s
+            s = 0.0
+            for j in range(rho):
+                for i in range(8):
+                    s += Eu[j, i, r] * q[i] * c[j, i]
+            for i in range(8):
+                s += PT[i, r] * tc[i]
+            F[mo, r] = 2.0 * s
+        for r in range(n_u, n):
+            H[mo, r, r] = 2.0 * slack_q
+            F[mo, r] = slack_l
+        # hard bounds on the scaled commands: command limits, delivered limits, steer rate
+        for j in range(rho):
+            for a in range(6):
+                sg = SIG[mo, a]
+                l_ = max(-umax[a], (-umax[a] - dh[a]) / sg)
+                h_ = min(umax[a], (umax[a] - dh[a]) / sg)
+                if j == 0 and a < 2:
+                    l_ = max(l_, (steer_now[a] - step[a] - dh[a]) / sg)
+                    h_ = min(h_, (steer_now[a] + step[a] - dh[a]) / sg)
+                if h_ < l_:
+                    h_ = l_
+                lo[6 * j + a] = l_
+                hi[6 * j + a] = h_
+        for a in range(6):
+            LO[mo, a] = lo[a]
+            HI[mo, a] = hi[a]
+        for r in range(n_u):
+            BLO[mo, r] = lo[r] / su[r % 6]
+            BHI[mo, r] = hi[r] / su[r % 6]
+        for r in range(n_u, n):
+            BLO[mo, r] = 0.0
+            BHI[mo, r] = INF
+        # general rows: steer rate between steps, then the soft limits
+        for r in range(A.shape[1]):
+            for cc in range(n):
+                A[mo, r, cc] = 0.0
+        for j in range(1, rho):
+            for a in range(2):
+                r = 2 * (j - 1) + a
+                A[mo, r, 6 * j + a] = su[a]
+                A[mo, r, 6 * (j - 1) + a] = -su[a]
+                BHI[mo, n + r] = step[a] / SIG[mo, a]
+                BLO[mo, n + r] = -step[a] / SIG[mo, a]
+        if n_slack > 0:
+            for j in range(rho):
+                for i in range(6):
+                    r1 = m_rate + 6 * j + i
+                    r2 = m_rate + 6 * rho + 6 * j + i
+                    for nn in range(n_u):
+                        A[mo, r1, nn] = Eu[j, 2 + i, nn]
+                        A[mo, r2, nn] = Eu[j, 2 + i, nn]
+                    sl = n_u + 2 * j + (0 if i < 2 else 1)
+                    A[mo, r1, sl] = -1.0
+                    A[mo, r2, sl] = 1.0
+                    x0f = c[j, 2 + i] + ref[2 + i] / sx[2 + i]
+                    BHI[mo, n + r1] = lims[i] - x0f
+                    BLO[mo, n + r1] = -INF
+                    BHI[mo, n + r2] = INF
+                    BLO[mo, n + r2] = -lims[i] - x0f
+        # the unconstrained optimum, and whether it is feasible (slacks at zero)
+        for r in range(n_u):
+            y[r] = -F[mo, r]
+        ok = _cholesky_solve(H[mo], y.copy(), n_u, L, y)
+        for r in range(n_u):
+            ZU[mo, r] = y[r]
+        feas = ok
+        if feas:
+            for r in range(n_u):
+                if y[r] < BLO[mo, r] or y[r] > BHI[mo, r]:
+                    feas = False
+                    break
+        if feas:
+            for r in range(A.shape[1]):
+                s = 0.0
+                for nn in range(n_u):
+                    s += A[mo, r, nn] * y[nn]
+                if s > BHI[mo, n + r] or s < BLO[mo, n + r]:
+                    feas = False
+                    break
+        FEAS[mo] = feas
+
+
+class BankWorkspace:
+    """Preallocated outputs of :func:`assemble_all` for one bank (no allocation per step)."""
+
+    def __init__(self, n_modes: int, rho: int, soft: bool):
+        n_u = 6 * rho
+        n = n_u + (2 * rho if soft else 0)
+        m = 2 * (rho - 1) + (12 * rho if soft else 0)
+        self.H = np.zeros((n_modes, n, n))
+        self.F = np.zeros((n_modes, n))
+        self.A = np.zeros((n_modes, m, n))
+        self.BHI = np.zeros((n_modes, n + m))
+        self.BLO = np.zeros((n_modes, n + m))
+        self.ZU = np.zeros((n_modes, n_u))
+        self.LO = np.zeros((n_modes, 6))
+        self.HI = np.zeros((n_modes, 6))
+        self.FEAS = np.zeros(n_modes, dtype=np.bool_)
+        self.L = np.zeros((n_u, n_u))
+        self.y = np.zeros(n_u)
+        self.n_u, self.n = n_u, n
