@@ -109,6 +109,7 @@ class MagicFormula:
         check_friction(self.D, f"{n}.D")
         _check(n, "E", self.E, self.E <= 1.0, "<= 1")
         _check(n, "Fz0", self.Fz0, self.Fz0 > 0, "> 0")
+        object.__setattr__(self, "_peak_slip", self._solve_peak_slip())   # used every control step
 
     @property
     def pK1(self) -> float:
@@ -119,8 +120,12 @@ class MagicFormula:
     def peak_slip(self) -> float:
         """Slip at which the force peaks: solves ``C atan(B x - E(B x - atan B x)) = pi/2``.
 
-        At the nominal load; load sensitivity moves it by ``B / B(Fz)``.
+        At the nominal load; load sensitivity moves it by ``B / B(Fz)``.  (Solved once, when
+        the set is built.)
         """
+        return self._peak_slip
+
+    def _solve_peak_slip(self) -> float:
         target = math.tan(math.pi / (2.0 * self.C))
         lo, hi = 0.0, 1.0
         g = lambda bx: bx - self.E * (bx - math.atan(bx)) - target  # noqa: E731

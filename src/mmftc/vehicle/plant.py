@@ -216,8 +216,16 @@ class Plant:
         return ds
 
     def accelerations(self, s, u, mu):
-        """CG acceleration (ax, ay) in the body frame, m/s², from the current state and input."""
-        ds = self.derivatives(s, u, mu)
+        """CG acceleration (ax, ay) in the body frame, m/s², from the current state and input
+        (for one vehicle, by the compiled equations when ``config.compiled``)."""
+        s = np.asarray(s, dtype=float)
+        if self._fast is not None and s.ndim == 1:
+            ds = np.empty(14)
+            self._fast.derivatives(s, np.ascontiguousarray(u, dtype=np.float64),
+                                   np.ascontiguousarray(np.broadcast_to(np.asarray(mu, dtype=float), (4,))),
+                                   self._packed, ds)
+        else:
+            ds = self.derivatives(s, u, mu)
         return ds[..., IVX] - s[..., IVY] * s[..., IGAMMA], ds[..., IVY] + s[..., IVX] * s[..., IGAMMA]
 
     # ------------------------------------------------------------------
