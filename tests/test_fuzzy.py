@@ -183,3 +183,37 @@ def test_fis_validation():
 def test_outputs_are_finite_and_in_range_for_any_finite_input(fis, x):
     res = fis.evaluate(x)
     assert np.all(np.isfinite(res.outputs)) and np.all((res.outputs >= 0) & (res.outputs <= 1))
+
+
+@pytest.mark.parametrize("seed", range(8))
+@pytest.mark.parametrize("centroid", ["polyline", "discrete"])
+def test_compiled_evaluation_equals_the_numpy_reference(seed, centroid):
+    """fastfis.evaluate (the default) against FIS.evaluate's numpy code, on random systems with
+    gaussian, triangular and trapezoidal terms, negated antecedents, OR rules, rule weights,
+    inputs inside and outside the ranges, and rows where no rule fires."""
+    from dataclasses import replace
+    rng = np.random.default_rng(100 + seed)
+    f = _random_system(rng, n_in=3, n_out=3)
+    ins = list(f.inputs)
+    lo, hi = ins[0].range
+    ins[0] = Variable(ins[0].name, ins[0].range, ins[0].terms + (("G", MF("gaussmf", (0.3 * (hi - lo), lo + 0.4 * (hi - lo)))),))
+    rules = [Rule(tuple(-a if (a and rng.random() < 0.3) else a for a in r.antecedent), r.consequent,
+                  float(rng.uniform(0.2, 1.0)), r.connection) for r in f.rules]
+    rules.append(Rule((len(ins[0].terms),) + (0,) * (len(ins) - 1), (1,) * len(f.outputs), 1.0, 1))
+    f = replace(f, inputs=tuple(ins), rules=tuple(rules), centroid=centroid)
+    ref = replace(f, compiled=False)
+    X = np.column_stack([rng.uniform(v.range[0] - 1, v.range[1] + 1, 120) for v in f.inputs])
+    a, b = f.evaluate(X), ref.evaluate(X)
+    np.testing.assert_allclose(a.outputs, b.outputs, atol=1e-12)
+    np.testing.assert_array_equal(a.fired, b.fired)
+    np.testing.assert_allclose(a.firing, b.firing, atol=0)
+    one = f.evaluate(X[0])
+    np.testing.assert_allclose(one.outputs, b.outputs[0], atol=1e-12)
+
+
+def test_shipped_recognizer_compiled_equals_reference(fis):
+    from dataclasses import replace
+    rng = np.random.default_rng(5)
+    X = np.column_stack([rng.uniform(v.range[0] * 1.5, v.range[1] * 1.5, 300) for v in fis.inputs])
+    np.testing.assert_allclose(fis.evaluate(X).outputs, replace(fis, compiled=False).evaluate(X).outputs,
+                               atol=1e-12)

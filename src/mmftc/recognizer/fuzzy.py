@@ -131,7 +131,10 @@ class FIS:
     imp_method: str = "min"
     agg_method: str = "max"
     defuzz_method: str = "centroid"
-    _cache: dict = field(default_factory=dict, compare=False, repr=False)
+    compiled: bool = field(default=True, compare=False)
+    """Evaluate with the numba-compiled loops of ``fastfis.py`` (the same arithmetic, tested
+    equal); False: the vectorised numpy code below, the reference."""
+    _cache: dict = field(default_factory=dict, compare=False, repr=False, init=False)
 
     def __post_init__(self) -> None:
         for attr, want in (("and_method", "min"), ("or_method", "max"), ("imp_method", "min"),
@@ -209,6 +212,10 @@ class FIS:
             if bad.any():
                 raise ValueError(f"input {var.name!r} is not finite ({X[bad, j][0]!r}): a fuzzy system needs finite inputs")
         B = X.shape[0]
+        if self.compiled:
+            from mmftc.recognizer import fastfis
+            if fastfis.AVAILABLE:
+                return self._evaluate_compiled(fastfis, X, single)
         ante, cons, w, conn = self._tables()
         # antecedent degrees (B, R)
         n_r = len(self.rules)
@@ -243,6 +250,44 @@ class FIS:
             val = np.where(ok, moment / np.where(ok, area, 1.0), 0.5 * (lo + hi))
             out[:, group] = val
             fired[:, group] = ok
+        if single:
+            return FISResult(out[0], fired[0], firing[0])
+        return FISResult(out, fired, firing)
+
+    def _packed(self):
+        if "packed" not in self._cache:
+            ante, cons, w, conn = self._tables()
+            n_in = len(self.inputs)
+            tmax = max(len(v.terms) for v in self.inputs)
+            kind = np.zeros((n_in, tmax), dtype=np.int64)
+            par = np.zeros((n_in, tmax, 4))
+            for j, var in enumerate(self.inputs):
+                for t, (_, mf) in enumerate(var.terms):
+                    p = mf.params
+                    if mf.kind == "gaussmf":
+                        kind[j, t], par[j, t, :2] = 1, p
+                    else:
+                        par[j, t] = (p[0], p[1], p[1], p[2]) if mf.kind == "trimf" else p
+            lo = np.array([v.range[0] for v in self.inputs])
+            hi = np.array([v.range[1] for v in self.inputs])
+            nterm = np.array([len(v.terms) for v in self.inputs], dtype=np.int64)
+            groups = [(np.array(outs, dtype=np.int64), u, np.ascontiguousarray(mfs), sel, used,
+                       0.5 * sum(self.outputs[outs[0]].range))
+                      for outs, (u, mfs, sel, used) in self._output_groups()]
+            self._cache["packed"] = (lo, hi, nterm, kind, par, np.ascontiguousarray(ante, dtype=np.int64),
+                                     conn.astype(np.int64), w, groups)
+        return self._cache["packed"]
+
+    def _evaluate_compiled(self, fastfis, X, single: bool) -> FISResult:
+        lo, hi, nterm, kind, par, ante, conn, w, groups = self._packed()
+        B = X.shape[0]
+        out = np.empty((B, len(self.outputs)))
+        fired = np.zeros((B, len(self.outputs)), dtype=bool)
+        firing = np.empty((B, len(self.rules)))
+        X = np.ascontiguousarray(X)
+        for cols, u, mfs, sel, used, mid in groups:
+            fastfis.evaluate(X, lo, hi, nterm, kind, par, ante, conn, w, u, mfs, sel, used,
+                             self.centroid == "polyline", cols, mid, out, fired, firing)
         if single:
             return FISResult(out[0], fired[0], firing[0])
         return FISResult(out, fired, firing)
