@@ -1,17 +1,22 @@
 """`mmftc bench`: the speed figures, each a median over many repetitions, with the machine.
 
-Measured here (the peers of the performance issue -- cvxpy, commonroad-vehicle-models -- are
-not yet part of it; scikit-fuzzy is, when installed):
-
-* ``mmftcs_step_us``: one whole MMFTCS step (observer, recognizer, eight LQR-MPCs, blend) on a
-  representative state of Test 2;
+* ``mmftcs_step_us``: one whole MMFTCS step (observer, recognizer, linearisation, eight
+  LQR-MPCs, blend) on a representative state of Test 2;
 * ``bank_step_us``: the bank alone (linearise, eight QPs);
-* ``recognizer_vs_skfuzzy_ratio``: the fuzzy recognizer against scikit-fuzzy on the same system;
+* ``bank_vs_cvxpy_ratio``: the same eight MPC problems written in cvxpy (parametrised, DPP,
+  re-solved with DAQP) over ours, side by side, commands checked equal;
+* ``recognizer_vs_skfuzzy_ratio``: the fuzzy recognizer against scikit-fuzzy's
+  ``ControlSystemSimulation`` on the same system, outputs checked equal to 1e-6;
 * ``plant_realtime_factor``: simulated seconds per wall second of the 8DOF plant alone (compiled);
+* ``plant_vs_commonroad_ratio``: CommonRoad's multi-body model with scipy's LSODA over our plant,
+  wall time per simulated second on the same step steer;
 * ``closed_loop_realtime_factor``: Test 2 with ``mmftcs``;
 * ``mmftcs_step_us_by_horizon``: the MMFTCS step at horizons 2, 5, 10, 20;
 * ``plant_us_per_vehicle_by_batch``: one control period of the plant per vehicle when 1, 10,
   100, 1000 vehicles are integrated together.
+
+The peers (cvxpy, scikit-fuzzy, commonroad-vehicle-models) are optional: a figure whose peer
+is not installed is None.
 """
 
 from __future__ import annotations
@@ -115,6 +120,146 @@ def recognizer_vs_skfuzzy(n: int = 100) -> dict:
             "recognizer_vs_skfuzzy_max_difference": err}
 
 
+def cvxpy_bank(bank, ctx, modes=range(1, 9)):
+    """The same MPC problems formulated in cvxpy, the way a user would write them: one
+    parametrised problem per mode (states as variables, the dynamics as equality constraints,
+    DPP parameters for everything that changes per sample), solved with the same solver (DAQP).
+    Returns ``solve(ctx, delta_hat) -> {mode: u}``; raises ImportError without cvxpy."""
+    import cvxpy as cp
+
+    from mmftc.vehicle.model import S_STEER
+
+    cfg = bank.config.mpc
+    rho = cfg.horizon
+    k0 = bank.controllers[1]._k
+    sx, su, q, Fd = k0["sx"], k0["su"], k0["q"], np.diag(cfg.Fm)
+    umax, step, lims = k0["umax"], k0["step"], k0["lims"][:6]
+    problems = {}
+    for mode in modes:
+        sig = bank.controllers[mode]._sig
+        P = {n: cp.Parameter(shape, name=n) for n, shape in (
+            ("Phi", (8, 8)), ("Bw", (8, 6)), ("Sw", (8, 6)), ("c", 8), ("sd", 8), ("xi0", 8), ("ref", 8),
+            ("LT", (6, 8)), ("LTr", 6), ("lo", (rho, 6)), ("hi", (rho, 6)))}
+        U = cp.Variable((rho, 6))
+        Xi = cp.Variable((rho + 1, 8))
+        S = cp.Variable((rho, 2), nonneg=True)
+        cost, cons = 0, [Xi[0] == P["xi0"], U >= P["lo"], U <= P["hi"]]
+        for j in range(rho):
+            cons.append(Xi[j + 1] == P["Phi"] @ Xi[j] + P["Bw"] @ U[j] + P["c"])
+            Y = Xi[j + 1] + P["Sw"] @ U[j] + P["sd"]
+            cost += cp.sum_squares(cp.multiply(np.sqrt(q), Y - P["ref"])) + cp.sum_squares(cp.multiply(np.sqrt(Fd), U[j]))
+            for i in range(6):          # soft limits on alpha_f, alpha_r, kappa x4 (scaled)
+                s_ = S[j, 0 if i < 2 else 1]
+                cons += [Y[2 + i] <= lims[i] + s_, Y[2 + i] >= -lims[i] - s_]
+            if j > 0:
+                for a in (0, 1):
+                    cons.append(cp.abs(su[a] * (U[j, a] - U[j - 1, a])) <= step[a] / sig[a])
+        cost += cp.sum_squares(P["LT"] @ Xi[rho] - P["LTr"])
+        cost += cfg.slack_quadratic * cp.sum_squares(S) + cfg.slack_linear * cp.sum(S)
+        problems[mode] = (cp.Problem(cp.Minimize(cost), cons), P, U, sig, bank.controllers[mode]._mask)
+
+    def solve(ctx, delta_hat):
+        out = {}
+        m = ctx.model
+        for mode, (prob, P, U, sig, mask) in problems.items():
+            dh = np.where(mask, delta_hat, 0.0)
+            d = bank.design(mode, ctx.v, ctx.mu)
+            w, V = np.linalg.eigh(d.P)
+            keep = w > 1e-12 * w.max()
+            LT = (V[:, keep] * np.sqrt(w[keep])).T
+            LT = np.vstack([LT, np.zeros((6 - LT.shape[0], 8))]) if LT.shape[0] < 6 else LT[:6]
+            P["Phi"].value = m.Phi / sx[:, None] * sx[None, :]
+            P["Bw"].value = m.B_xi / sx[:, None] * (sig * su)[None, :]
+            P["Sw"].value = S_STEER / sx[:, None] * (sig * su)[None, :]
+            P["c"].value = (m.B_xi @ dh + m.g) / sx
+            P["sd"].value = (S_STEER @ dh) / sx
+            P["xi0"].value = ctx.xi0 / sx
+            P["ref"].value = ctx.ref / sx
+            P["LT"].value = LT
+            P["LTr"].value = LT @ (ctx.xi_ref / sx)
+            lo = np.maximum(-umax, (-umax - dh) / sig)
+            hi = np.minimum(umax, (umax - dh) / sig)
+            lo0, hi0 = lo.copy(), hi.copy()
+            lo0[:2] = np.maximum(lo0[:2], (ctx.steer_now[:2] - step - dh[:2]) / sig[:2])
+            hi0[:2] = np.minimum(hi0[:2], (ctx.steer_now[:2] + step - dh[:2]) / sig[:2])
+            hi0 = np.maximum(hi0, lo0)
+            P["lo"].value = np.vstack([lo0] + [lo] * (rho - 1)) / su
+            P["hi"].value = np.vstack([hi0] + [np.maximum(hi, lo)] * (rho - 1)) / su
+            prob.solve(solver="DAQP")
+            out[mode] = U.value[0] * su
+        return out
+
+    return solve
+
+
+def bank_vs_cvxpy(repeat: int = 30) -> dict:
+    """Our bank's eight QPs against the same problems in cvxpy (DAQP), on the representative
+    state of Test 2, side by side; the commands must agree (raises AssertionError otherwise)."""
+    import cvxpy  # noqa: F401  (ImportError: skipped by run_bench)
+
+    sc, obs, ctrl = _representative()
+    bank = ctrl.bank
+    dhat = ctrl.state.observer.delta_hat
+    ctx = bank.prepare(obs)
+    peer = cvxpy_bank(bank, ctx)
+    theirs_u = peer(ctx, dhat)                       # also compiles the problems (canonicalisation)
+    ours_u = bank.solve(ctx, range(1, 9), dhat)
+    umax = np.asarray(sc.vehicle.limits.u_max)
+    diff = max(float(np.max(np.abs(theirs_u[m] - ours_u[m].u) / umax)) for m in range(1, 9))
+    if diff > 1e-4:
+        raise AssertionError(f"cvxpy and the bank disagree by {diff:g} of the limits")
+    ours = _median_us(lambda: bank.solve(ctx, range(1, 9), dhat), repeat * 10)
+    theirs = _median_us(lambda: peer(ctx, dhat), repeat)
+    return {"bank_qps_us": ours, "cvxpy_qps_us": theirs, "bank_vs_cvxpy_ratio": theirs / ours,
+            "bank_vs_cvxpy_max_difference": diff}
+
+
+def plant_vs_commonroad(seconds: float = 6.0, Ts: float = 0.05) -> dict:
+    """Wall time per simulated second of CommonRoad's multi-body model (commonroad-vehicle-models,
+    BMW 320i parameters) integrated with scipy's LSODA, against our 8DOF plant, on the same step
+    steer (1.5 deg road wheel over 0.15 s at 0.5 s, 20 m/s), each advanced period by period at
+    Ts as in a closed loop.  Raises ImportError without commonroad-vehicle-models."""
+    import warnings
+
+    from scipy.integrate import solve_ivp
+    from vehiclemodels.init_mb import init_mb
+    from vehiclemodels.parameters_vehicle2 import parameters_vehicle2
+    from vehiclemodels.vehicle_dynamics_mb import vehicle_dynamics_mb
+
+    from mmftc.control.baselines import speed_hold_torques
+    from mmftc.params import vehicle_preset
+    from mmftc.sim.manoeuvres import Step
+    from mmftc.vehicle.plant import Plant
+
+    steer = Step(np.radians(1.5), 0.5, 0.15)
+    n = int(round(seconds / Ts))
+    p = parameters_vehicle2()
+    x = np.array(init_mb([0.0, 0.0, 0.0, 20.0, 0.0, 0.0, 0.0], p), dtype=float)
+    warnings.filterwarnings("ignore", category=RuntimeWarning)
+    t0 = time.perf_counter()
+    for k in range(n):
+        rate = (steer((k + 1) * Ts) - steer(k * Ts)) / Ts        # their input is the steer rate
+        sol = solve_ivp(lambda t, z: vehicle_dynamics_mb(z, [rate, 0.0], p), (k * Ts, (k + 1) * Ts), x,
+                        method="LSODA")
+        x = sol.y[:, -1]
+    theirs = (time.perf_counter() - t0) / seconds
+    their_yaw = float(x[5])
+
+    veh = vehicle_preset()
+    plant = Plant(veh)
+    s = plant.initial_state(20.0)
+    plant.step(s, np.zeros(6), 1.0, Ts)               # compile / warm up
+    mu = np.ones(4)
+    t0 = time.perf_counter()
+    for k in range(n):
+        u = np.r_[steer(k * Ts), 0.0, speed_hold_torques(s[3], 20.0, veh)]
+        s = plant.step(s, u, mu, Ts)
+    ours = (time.perf_counter() - t0) / seconds
+    return {"plant_wall_s_per_simulated_s": ours, "commonroad_mb_wall_s_per_simulated_s": theirs,
+            "plant_vs_commonroad_ratio": theirs / ours, "commonroad_mb_yaw_rate_end": their_yaw,
+            "plant_yaw_rate_end": float(s[5])}
+
+
 def plant_realtime_factor(compiled: bool = True, seconds: float = 10.0) -> float:
     """Simulated seconds per wall second of the plant alone (a 3 deg step steer at 20 m/s)."""
     from mmftc.params import vehicle_preset
@@ -177,6 +322,14 @@ def run_bench(repeat: int = 200, quick: bool = False) -> dict:
         res.update(recognizer_vs_skfuzzy(30 if quick else 100))
     except ImportError:
         res["recognizer_vs_skfuzzy_ratio"] = None
+    try:
+        res.update(bank_vs_cvxpy(10 if quick else 30))
+    except ImportError:
+        res["bank_vs_cvxpy_ratio"] = None
+    try:
+        res.update(plant_vs_commonroad(2.0 if quick else 6.0))
+    except ImportError:
+        res["plant_vs_commonroad_ratio"] = None
 
     veh = vehicle_preset()
     plant = Plant(veh)

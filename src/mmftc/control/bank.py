@@ -81,6 +81,10 @@ class ControllerBank:
         self._fast_ws: dict[int, object] = {}
         self._fast_stack: dict[tuple, tuple] = {}
         self._Fd = np.ascontiguousarray(np.diag(self.config.mpc.Fm))
+        k0 = self.controllers[next(iter(self.controllers))]._k
+        self._k = {n: k0[n] for n in ("sx", "su", "q", "umax", "step")}
+        self._k.update(lims6=np.ascontiguousarray(k0["lims"][:6]), slack_q=float(self.config.mpc.slack_quadratic),
+                       slack_l=float(self.config.mpc.slack_linear))
         from mmftc.control import fastlin
         self._lin = fastlin if self._fast is not None else None
         self._lin_p = fastlin.pack(vehicle) if self._lin is not None else None
@@ -138,24 +142,24 @@ class ControllerBank:
                            v=float(obs.v), mu=float(obs.mu))
 
     def solve(self, ctx: StepContext, modes: Iterable[int], delta_hat) -> dict[int, MPCResult]:
+        if self._fast is not None:
+            return self._solve_compiled(ctx, list(modes), delta_hat)
         out = {}
         pred = predict_free(ctx.model, ctx.xi0, self.config.mpc.horizon)
-        if self._fast is not None:
-            return self._solve_compiled(ctx, list(modes), delta_hat, pred)
         for n in modes:
             d = self.design(n, ctx.v, ctx.mu)
             out[n] = self.controllers[n].solve(ctx.model, d, ctx.xi0, ctx.ref, ctx.xi_ref,
                                                ctx.steer_now, delta_hat, pred)
         return out
 
-    def _solve_compiled(self, ctx: StepContext, modes: list[int], delta_hat, pred) -> dict[int, MPCResult]:
+    def _solve_compiled(self, ctx: StepContext, modes: list[int], delta_hat) -> dict[int, MPCResult]:
         """All modes' QPs in one compiled call; DAQP only where a constraint is active."""
         from mmftc.control.lqr_mpc import STATUS_OK
         cfg = self.config.mpc
         if not modes:
             return {}
-        keys = tuple(modes)
-        v_key = (keys, max(round(ctx.v / cfg.speed_step) * cfg.speed_step, cfg.speed_step), round(ctx.mu, 3))
+        v_key = (tuple(modes), max(round(ctx.v / cfg.speed_step) * cfg.speed_step, cfg.speed_step),
+                 round(ctx.mu, 3))
         stack = self._fast_stack.get(v_key)
         if stack is None:
             SIG = np.array([self.controllers[n]._sig for n in modes])
@@ -166,23 +170,21 @@ class ControllerBank:
         ws = self._fast_ws.get(len(modes))
         if ws is None:
             ws = self._fast_ws[len(modes)] = self._fast.BankWorkspace(len(modes), cfg.horizon, cfg.soft_constraints)
-        k = self.controllers[modes[0]]._k
-        lims6 = k["lims"][:6]
-        dh = np.asarray(delta_hat, dtype=float)
-        self._fast.assemble_all(pred.Ew, pred.e0, pred.Tw, pred.t0, ctx.ref, ctx.xi_ref,
-                                np.asarray(ctx.steer_now, dtype=float), dh, k["sx"], k["su"], k["q"],
-                                self._Fd, k["umax"], k["step"], lims6,
-                                float(cfg.slack_quadratic), float(cfg.slack_linear), SIG, MASK, PP,
+        k = self._k
+        m = ctx.model
+        self._fast.predict_into(m.Phi, m.B_xi, m.g, ctx.xi0, ws.Ew, ws.e0, ws.Tw, ws.t0)
+        self._fast.assemble_all(ws.Ew, ws.e0, ws.Tw, ws.t0, ctx.ref, ctx.xi_ref, ctx.steer_now,
+                                np.asarray(delta_hat, dtype=float), k["sx"], k["su"], k["q"], self._Fd,
+                                k["umax"], k["step"], k["lims6"], k["slack_q"], k["slack_l"], SIG, MASK, PP,
                                 ws.H, ws.F, ws.A, ws.BHI, ws.BLO, ws.ZU, ws.LO, ws.HI, ws.FEAS, ws.L, ws.y)
         su, n_u = k["su"], ws.n_u
+        U = np.clip(ws.ZU[:, :6] * su, ws.LO, ws.HI)
         out = {}
         for i, n in enumerate(modes):
             if ws.FEAS[i]:
-                u = ws.ZU[i, :6] * su
-                out[n] = MPCResult(u=np.clip(u, ws.LO[i], ws.HI[i]), status=STATUS_OK, slack=0.0, iterations=0)
+                out[n] = MPCResult(u=U[i], status=STATUS_OK, slack=0.0, iterations=0)
                 continue
-            ctrl = self.controllers[n]
-            z, status, iters = ctrl._qp(ws.H[i], ws.F[i], ws.A[i], ws.BHI[i], ws.BLO[i])
+            z, status, iters = self.controllers[n]._qp(ws.H[i], ws.F[i], ws.A[i], ws.BHI[i], ws.BLO[i])
             if status != STATUS_OK:
                 z = np.concatenate([np.clip(ws.ZU[i], ws.BLO[i, :n_u], ws.BHI[i, :n_u]), np.zeros(ws.n - n_u)])
             slack = float(np.max(z[n_u:ws.n])) if ws.n > n_u else 0.0

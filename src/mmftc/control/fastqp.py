@@ -211,6 +211,32 @@ def assemble_all(Ew, e0, Tw, t0, ref, xi_ref, steer_now, dhat,
         FEAS[mo] = feas
 
 
+@njit(cache=True)
+def predict_into(Phi, Bxi, g, xi0, Ew, e0, Tw, t0):
+    """``lqr_mpc.predict_free`` into preallocated arrays: x(j+1) = Ew[j] W + e0[j] and
+    xi(rho) = Tw W + t0 for the delivered inputs W over the horizon."""
+    rho = e0.shape[0]
+    n_u = 6 * rho
+    xiw = np.zeros((8, n_u))
+    xi = xi0.copy()
+    for j in range(rho):
+        xiw = Phi @ xiw
+        for i in range(8):
+            for a in range(6):
+                xiw[i, 6 * j + a] += Bxi[i, a]
+        xi = Phi @ xi + g
+        for i in range(8):
+            for nn in range(n_u):
+                Ew[j, i, nn] = xiw[i, nn]
+            e0[j, i] = xi[i]
+        Ew[j, 2, 6 * j] += 1.0          # S: delta_f -> alpha_f, delta_r -> alpha_r
+        Ew[j, 3, 6 * j + 1] += 1.0
+    for i in range(8):
+        for nn in range(n_u):
+            Tw[i, nn] = xiw[i, nn]
+        t0[i] = xi[i]
+
+
 class BankWorkspace:
     """Preallocated outputs of :func:`assemble_all` for one bank (no allocation per step)."""
 
@@ -229,4 +255,8 @@ class BankWorkspace:
         self.FEAS = np.zeros(n_modes, dtype=np.bool_)
         self.L = np.zeros((n_u, n_u))
         self.y = np.zeros(n_u)
+        self.Ew = np.zeros((rho, 8, n_u))
+        self.e0 = np.zeros((rho, 8))
+        self.Tw = np.zeros((8, n_u))
+        self.t0 = np.zeros(8)
         self.n_u, self.n = n_u, n

@@ -77,12 +77,13 @@ class ResidualRecognizer:
         groups = ((slice(0, 2), STEER_LOE_SIGMA, STEER_STUCK_DELTA, cfg.steer_scale),
                   (slice(2, 6), MOTOR_LOE_SIGMA, MOTOR_STUCK_DELTA, cfg.torque_scale))
         new, deg = [], []
+        prior = np.array([1.0, cfg.fault_prior, cfg.fault_prior])
         for (sl, sig, dl, sc), E in zip(groups, self.state):
-            pred = np.stack([np.zeros_like(u[sl]), (sig - 1.0) * u[sl], np.full_like(u[sl], dl)])
-            e = (((r[sl][None, :] - pred) / sc) ** 2).sum(axis=1)
+            rs, us = r[sl], u[sl]
+            e = np.array([np.sum((rs / sc) ** 2), np.sum(((rs - (sig - 1.0) * us) / sc) ** 2),
+                          np.sum(((rs - dl) / sc) ** 2)])
             E = (1.0 - cfg.smoothing) * E + cfg.smoothing * e
             new.append(E)
-            prior = np.array([1.0, cfg.fault_prior, cfg.fault_prior])
             deg.append(prior * np.exp(-0.5 * (E - E.min())))
         return deg, tuple(new)
 
