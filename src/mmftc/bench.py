@@ -81,6 +81,38 @@ def _step_time(controller, obs, repeat: int) -> float:
     return _median_us(one, repeat)
 
 
+def step_breakdown(repeat: int = 500) -> dict:
+    """What one MMFTCS step spends its time on (medians of each part alone, µs), on the same
+    representative state: the profile after the speed work."""
+    sc, obs, ctrl = _representative()
+    bank = ctrl.bank
+    ost = ctrl.state.observer
+    dhat = ost.delta_hat
+    ctx = bank.prepare(obs)
+    ost2 = bank.observer.update(ost, obs.x)
+    rec = ctrl.recognizer
+    rec_state = rec.state
+    residual = (ost2.delta_raw, np.asarray(obs.u_prev, dtype=float))
+    results = bank.solve(ctx, range(1, 9), dhat)
+
+    def recognise():
+        rec.state = rec_state
+        rec.recognize(obs, residual)
+
+    ws = bank._fast_ws.get(8)
+    out = {
+        "linearise": _median_us(lambda: bank.prepare(obs), repeat),
+        "observer_update": _median_us(lambda: bank.observer.update(ost, obs.x), repeat),
+        "recognizer": _median_us(recognise, repeat),
+        "eight_qps": _median_us(lambda: bank.solve(ctx, range(1, 9), dhat), repeat),
+        "blend": _median_us(lambda: ctrl.combine(obs, results), repeat),
+        "observer_record": _median_us(lambda: bank.observer.record(ost2, ctx.xi0, ctx.model, results[8].u), repeat),
+    }
+    rec.state = rec_state
+    out["modes_needing_the_solver"] = int((~ws.FEAS).sum()) if ws is not None else None
+    return out
+
+
 def machine() -> dict:
     return {"processor": platform.processor() or platform.machine(), "cores": os.cpu_count(),
             "python": platform.python_version(), "platform": platform.platform()}
@@ -317,6 +349,12 @@ def run_bench(repeat: int = 200, quick: bool = False) -> dict:
         c.step(obs)
         by_h[str(h)] = _step_time(c, obs, max(repeat // 4, 10))
     res["mmftcs_step_us_by_horizon"] = by_h
+    res["mmftcs_step_breakdown_us"] = step_breakdown(repeat)
+    ref_ctrl = MMFTCSController(sc.vehicle, sc.Ts, "residual", BankConfig(compiled=False))
+    ref_ctrl.reset()
+    ref_ctrl.step(obs)
+    ref_ctrl.state = ctrl.state
+    res["mmftcs_step_us_numpy_reference"] = _step_time(ref_ctrl, obs, max(repeat // 4, 10))
 
     try:
         res.update(recognizer_vs_skfuzzy(30 if quick else 100))

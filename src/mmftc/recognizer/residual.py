@@ -70,21 +70,28 @@ class ResidualRecognizer:
         self.state = (np.zeros(3), np.zeros(3))   # smoothed misfits: steering, motors
 
     def degrees(self, residual, u_cmd):
-        """Matching degrees of the three hypotheses of each group (and the new smoothed misfits)."""
+        """Matching degrees of the three hypotheses of each group (and the new smoothed misfits).
+
+        Plain float arithmetic: six numbers a sample, where numpy's per-call overhead would be
+        most of the cost."""
         cfg = self.config
-        r = np.asarray(residual, dtype=float)
-        u = np.asarray(u_cmd, dtype=float)
-        groups = ((slice(0, 2), STEER_LOE_SIGMA, STEER_STUCK_DELTA, cfg.steer_scale),
-                  (slice(2, 6), MOTOR_LOE_SIGMA, MOTOR_STUCK_DELTA, cfg.torque_scale))
+        r = [float(v) for v in np.asarray(residual, dtype=float)]
+        u = [float(v) for v in np.asarray(u_cmd, dtype=float)]
+        groups = ((0, 2, STEER_LOE_SIGMA, STEER_STUCK_DELTA, cfg.steer_scale),
+                  (2, 6, MOTOR_LOE_SIGMA, MOTOR_STUCK_DELTA, cfg.torque_scale))
+        b = cfg.smoothing
+        prior = (1.0, cfg.fault_prior, cfg.fault_prior)
         new, deg = [], []
-        prior = np.array([1.0, cfg.fault_prior, cfg.fault_prior])
-        for (sl, sig, dl, sc), E in zip(groups, self.state):
-            rs, us = r[sl], u[sl]
-            e = np.array([np.sum((rs / sc) ** 2), np.sum(((rs - (sig - 1.0) * us) / sc) ** 2),
-                          np.sum(((rs - dl) / sc) ** 2)])
-            E = (1.0 - cfg.smoothing) * E + cfg.smoothing * e
-            new.append(E)
-            deg.append(prior * np.exp(-0.5 * (E - E.min())))
+        for (i0, i1, sig, dl, sc), E in zip(groups, self.state):
+            e = [0.0, 0.0, 0.0]
+            for i in range(i0, i1):
+                e[0] += (r[i] / sc) ** 2
+                e[1] += ((r[i] - (sig - 1.0) * u[i]) / sc) ** 2
+                e[2] += ((r[i] - dl) / sc) ** 2
+            En = [(1.0 - b) * float(E[h]) + b * e[h] for h in range(3)]
+            lo = min(En)
+            new.append(np.array(En))
+            deg.append(np.array([prior[h] * math.exp(-0.5 * (En[h] - lo)) for h in range(3)]))
         return deg, tuple(new)
 
     def recognize(self, obs, residual=None) -> Recognition:
@@ -95,4 +102,4 @@ class ResidualRecognizer:
         (ds, dm), self.state = self.degrees(r, u)
         theta = np.array([ds[s] * (max(dm[0], dm[1]) if m is None else dm[m])
                           for s, m in (_MODE_HYP[t] for t in MODES)])
-        return Recognition(lambdas=normalise(theta), features=np.r_[r, u], info={"residual": 1.0})
+        return Recognition(lambdas=normalise(theta), features=np.concatenate([r, u]), info={"residual": 1.0})
