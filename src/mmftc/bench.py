@@ -131,17 +131,24 @@ def recognizer_vs_skfuzzy(n: int = 100) -> dict:
     sim, ins, outs = to_skfuzzy(rec.fis)
     rng = np.random.default_rng(0)
     X = np.column_stack([rng.uniform(*v.range, n) for v in rec.fis.inputs])
-    ours, theirs, err = [], [], 0.0
-    for x in X:
-        t0 = time.perf_counter()
-        lam = rec.weights(x)[0]
-        ours.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        th = skfuzzy_eval(sim, ins, outs, x)
-        theirs.append(time.perf_counter() - t0)
-        err = max(err, float(np.abs(lam - th / th.sum()).max()))
+    err = 0.0
+    for x in X:                        # the same answers first
+        err = max(err, float(np.abs(rec.weights(x)[0] - (lambda th: th / th.sum())(
+            skfuzzy_eval(sim, ins, outs, x))).max()))
     if err > 1e-6:
         raise AssertionError(f"recognizer and scikit-fuzzy differ by {err:g}")
+    # then each timed in its own loop over the same fresh inputs (scikit-fuzzy caches the
+    # outputs of inputs it has seen, so the inputs of the check above are not reused)
+    X2 = np.column_stack([rng.uniform(*v.range, n) for v in rec.fis.inputs])
+    ours, theirs = [], []
+    for x in X2:
+        t0 = time.perf_counter()
+        rec.weights(x)
+        ours.append(time.perf_counter() - t0)
+    for x in X2:
+        t0 = time.perf_counter()
+        skfuzzy_eval(sim, ins, outs, x)
+        theirs.append(time.perf_counter() - t0)
     t0 = time.perf_counter()
     rec.weights(X)
     batched = (time.perf_counter() - t0) / n * 1e6

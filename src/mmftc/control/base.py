@@ -15,6 +15,7 @@ two runs never share anything and a run is repeatable.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
@@ -59,8 +60,11 @@ class Observation:
     @property
     def valid(self) -> bool:
         """True when every measured number is finite."""
-        return bool(np.all(np.isfinite(self.x)) and np.all(np.isfinite(self.ref))
-                    and np.isfinite(self.v) and np.isfinite(self.delta_driver))
+        # one check of a sum: a NaN or an infinity anywhere makes it non-finite (and so would a
+        # sum beyond 1e308, which no measurement of a car reaches: then too the step holds)
+        with np.errstate(all="ignore"):
+            total = float(np.sum(self.x)) + float(np.sum(self.ref))
+        return math.isfinite(total + float(self.v) + float(self.delta_driver))
 
 
 @dataclass(frozen=True)
