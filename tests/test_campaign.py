@@ -173,13 +173,18 @@ def _wait_for_rows(out, n, proc, timeout=120.0):
     raise AssertionError("timed out waiting for rows")
 
 
-def test_killed_campaign_resumes_with_every_run_exactly_once(tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT], ids=["killed", "ctrl-c"])
+def test_stopped_campaign_resumes_with_every_run_exactly_once(tmp_path, sig):
     p = _spec(tmp_path, SLOW)
     out = tmp_path / "slow"
     proc = _start(p, out)
     _wait_for_rows(out, 3, proc)
-    os.killpg(proc.pid, signal.SIGKILL)            # the campaign and its workers, mid-run
-    proc.wait()
+    os.killpg(proc.pid, sig)                        # the campaign and its workers, mid-run
+    _, err = proc.communicate(timeout=120)
+    if sig == signal.SIGINT:                        # Ctrl-C: one clear line, exit 130
+        assert proc.returncode == 130
+        assert "run the same command again to finish it" in err.decode()
+        assert "Traceback" not in err.decode()
     first = {f.name for f in (out / "runs").glob("*.json")}
     assert 3 <= len(first) < 24
     assert not (out / "results.parquet").exists()
