@@ -23,3 +23,16 @@ class UnknownNameError(UserInputError, KeyError):
 
     def __str__(self) -> str:  # KeyError would quote the message
         return self.args[0]
+
+
+def format_validation_error(error, source: str, what: str) -> str:
+    """One line from a pydantic ``ValidationError``: each problem as ``path: message (got value)``,
+    prefixed with the file and what it is (``"<file>: invalid scenario: ..."``)."""
+    parts = []
+    for err in error.errors():
+        loc = ".".join(str(p) for p in err["loc"]) or "(top level)"
+        msg = "is not a known field" if err["type"] == "extra_forbidden" else err["msg"]
+        inp = err.get("input")
+        shown = "" if err["type"] == "missing" or isinstance(inp, dict) else f" (got {inp!r})"
+        parts.append(f"{loc}: {msg}{shown}")
+    return f"{source}: invalid {what}: " + "; ".join(parts)

@@ -209,6 +209,14 @@ def _worker_init() -> None:
         os.environ.setdefault(k, v)
 
 
+def _local_worker_init() -> None:
+    """A local worker leaves Ctrl-C to the campaign process, which stops the pool cleanly
+    (the worker finishes or drops its run; the row is only written by the campaign)."""
+    import signal
+    _worker_init()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def _run_processes(todo: list[Run], workers: int, finished) -> None:
     for k, v in BLAS_ENV.items():   # inherited by the spawned workers before they import numpy
         os.environ.setdefault(k, v)
@@ -225,7 +233,7 @@ def _pool_pass(todo: list[Run], workers: int, finished) -> list[Run]:
     import multiprocessing as mp
 
     pool = ProcessPoolExecutor(max_workers=max(1, min(workers, len(todo))),
-                               mp_context=mp.get_context("spawn"), initializer=_worker_init)
+                               mp_context=mp.get_context("spawn"), initializer=_local_worker_init)
     pending = iter(todo)
     futures: dict = {}
     suspects: list[Run] = []

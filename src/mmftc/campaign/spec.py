@@ -52,7 +52,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from mmftc.errors import UnknownNameError, UserInputError
+from mmftc.errors import UnknownNameError, UserInputError, format_validation_error
 from mmftc.faults import resolve_actuators
 
 
@@ -188,23 +188,12 @@ class Run:
     """The axis values of this run (the columns that say what was varied)."""
 
 
-def _format(e: ValidationError, source: str) -> str:
-    parts = []
-    for err in e.errors():
-        loc = ".".join(str(p) for p in err["loc"]) or "(top level)"
-        msg = "is not a known field" if err["type"] == "extra_forbidden" else err["msg"]
-        inp = err.get("input")
-        shown = "" if err["type"] == "missing" or isinstance(inp, dict) else f" (got {inp!r})"
-        parts.append(f"{loc}: {msg}{shown}")
-    return f"{source}: invalid campaign: " + "; ".join(parts)
-
-
 def parse_campaign(data: dict, source: str = "<memory>") -> CampaignSpec:
     from mmftc.control.base import controller_names
     try:
         spec = CampaignSpec.model_validate(data)
     except ValidationError as e:
-        raise UserInputError(_format(e, source)) from None
+        raise UserInputError(format_validation_error(e, source, "campaign")) from None
     known = controller_names()
     for i, c in enumerate(spec.controllers):
         if c not in known:

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mmftc.control.fastqp import AVAILABLE, njit
+from mmftc._jit import AVAILABLE, njit
 from mmftc.params import G, Vehicle
 from mmftc.vehicle.model import _zoh_series
 

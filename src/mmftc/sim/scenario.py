@@ -55,7 +55,7 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from mmftc.errors import UnknownNameError, UserInputError
+from mmftc.errors import UnknownNameError, UserInputError, format_validation_error
 from mmftc.faults import FaultEvent, FaultPlan, ModeSchedule, resolve_actuators
 from mmftc.params import Vehicle, check_friction, override, vehicle_preset
 from mmftc.sim import manoeuvres
@@ -328,25 +328,12 @@ def build_scenario(spec: ScenarioSpec, source: str = "<memory>") -> Scenario:
     return Scenario(spec=spec, vehicle=veh, steer=steer, faults=plan, source=source)
 
 
-def _format_validation(e: ValidationError, source: str) -> str:
-    parts = []
-    for err in e.errors():
-        loc = ".".join(str(p) for p in err["loc"]) or "(top level)"
-        msg = err["msg"]
-        if err["type"] == "extra_forbidden":
-            msg = "is not a known field"
-        inp = err.get("input")
-        shown = "" if err["type"] in ("missing",) or isinstance(inp, dict) else f" (got {inp!r})"
-        parts.append(f"{loc}: {msg}{shown}")
-    return f"{source}: invalid scenario: " + "; ".join(parts)
-
-
 def parse_scenario(data: dict, source: str = "<memory>") -> Scenario:
     """Validate a scenario given as a dict (the parsed TOML)."""
     try:
         spec = ScenarioSpec.model_validate(data)
     except ValidationError as e:
-        raise UserInputError(_format_validation(e, source)) from None
+        raise UserInputError(format_validation_error(e, source, "scenario")) from None
     return build_scenario(spec, source)
 
 

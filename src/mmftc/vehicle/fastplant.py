@@ -13,17 +13,7 @@ import math
 
 import numpy as np
 
-try:  # numba is a dependency, but the reference path must work without it
-    from numba import njit
-    AVAILABLE = True
-except ImportError:  # pragma: no cover
-    AVAILABLE = False
-
-    def njit(*a, **k):
-        def deco(f):
-            return f
-        return deco if not (a and callable(a[0])) else a[0]
-
+from mmftc._jit import AVAILABLE, njit
 from mmftc.params import G, MagicFormula, Vehicle
 
 # parameter layout

@@ -29,6 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
+from mmftc._jit import AVAILABLE as JIT
+from mmftc._jit import njit
 from mmftc.params import G, Vehicle
 from mmftc.vehicle.tyre import secant_stiffness, slip_stiffness
 
@@ -169,17 +171,7 @@ def jacobians(x, u, v, mp: ModelParams):
     return A, B
 
 
-try:  # numba is a dependency, but the reference path must work without it
-    from numba import njit as _njit
-    _COMPILED = True
-except ImportError:  # pragma: no cover
-    _COMPILED = False
-
-    def _njit(*a, **k):
-        return (lambda f: f) if not (a and callable(a[0])) else a[0]
-
-
-@_njit(cache=True)
+@njit(cache=True)
 def _zoh_series(A, Ts):
     """(Phi, Gamma0) by scaling and squaring: the Taylor series of Gamma0 over h = Ts / 2^s with
     ||A h||_1 <= 1/2 (16 terms: truncation below 1e-19), then Gamma(2h) = (I + Phi(h)) Gamma(h),
@@ -216,7 +208,7 @@ def zoh_integral(A, Ts: float, compiled: bool = True):
     Compiled (numba, the default when available): scaling and squaring of the series, ~20x
     faster than scipy on 8 x 8; otherwise (and as the reference, ``compiled=False``) scipy's
     ``expm`` of the augmented matrix [[A Ts, I Ts], [0, 0]].  They agree to 1e-13 (tested)."""
-    if compiled and _COMPILED:
+    if compiled and JIT:
         return _zoh_series(np.ascontiguousarray(A, dtype=np.float64), float(Ts))
     n = A.shape[0]
     M = np.zeros((2 * n, 2 * n))

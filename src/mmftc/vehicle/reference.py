@@ -23,6 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mmftc._jit import AVAILABLE as JIT
+from mmftc._jit import njit
 from mmftc.params import G, TyreParams, VehicleParams
 from mmftc.vehicle.model import ModelParams
 from mmftc.vehicle.plant import quasi_static_loads
@@ -68,17 +70,7 @@ def longitudinal_demand(v, v_ref, body: VehicleParams, gain: float = 1.0):
     return body.m * gain * (np.asarray(v_ref, dtype=float) - np.asarray(v, dtype=float)) + aero_drag(v, body)
 
 
-try:  # numba is a dependency, but the reference path must work without it
-    from numba import njit as _njit
-    _COMPILED = True
-except ImportError:  # pragma: no cover
-    _COMPILED = False
-
-    def _njit(*a, **k):
-        return (lambda f: f) if not (a and callable(a[0])) else a[0]
-
-
-@_njit(cache=True)
+@njit(cache=True)
 def _mf_force_slope(a, fz, mu, B0, C, D, E, pK1, pK2, pK3, Fz0):
     """Pure lateral force and its slope at slip angle a (magic_formula, magic_formula_slope)."""
     fz = max(fz, 0.0)
@@ -92,7 +84,7 @@ def _mf_force_slope(a, fz, mu, B0, C, D, E, pK1, pK2, pK3, Fz0):
     return f, df, B
 
 
-@_njit(cache=True)
+@njit(cache=True)
 def _axle_slip_angle_compiled(force, fz1, fz2, mu, B0, C, D, E, pK1, pK2, pK3, Fz0, peak0):
     out = np.empty(force.shape[0])
     for k in range(force.shape[0]):
@@ -127,7 +119,7 @@ def axle_slip_angle(force, tyre: TyreParams, fz_pair, mu, compiled: bool = True)
     element by element (it runs every control step; equal to the numpy path to 1e-15, tested).
     """
     lat = tyre.lateral
-    if compiled and _COMPILED:
+    if compiled and JIT:
         f, f1, f2, m = np.broadcast_arrays(np.asarray(force, dtype=float), np.asarray(fz_pair, dtype=float)[..., 0],
                                            np.asarray(fz_pair, dtype=float)[..., 1],
                                            np.asarray(mu, dtype=float) * lat.D / tyre.mu)
