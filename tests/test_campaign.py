@@ -348,3 +348,11 @@ def test_no_generated_campaign_crashes_the_loader(tmp_path_factory, data):
         expand(spec, folder)
     except UserInputError as e:
         assert str(e)
+
+
+def test_dry_run_counts_and_runs_nothing(tmp_path, capsys):
+    out = tmp_path / "o"
+    assert main(["campaign", "faults-1000", "--out", str(out), "--dry-run"]) == 0
+    text = capsys.readouterr().out
+    assert "1674 runs, 3 controllers" in text and "wheel-step-sine          1080 runs" in text
+    assert not out.exists()

@@ -308,6 +308,17 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         raise UserInputError(f"--workers = {args.workers} is not allowed: must be >= 1")
     spec, folder = load_campaign_file(args.spec)
     camp = Campaign(spec, args.out, folder)
+    if args.dry_run:
+        from collections import Counter
+        by = Counter(r.params["family"] for r in camp.runs)
+        print(f"campaign {spec.name}: {len(camp.runs)} runs, {len(spec.controllers)} controllers "
+              f"({', '.join(spec.controllers)}); nothing run")
+        for fam, n in by.items():
+            print(f"  {fam:<24} {n} runs")
+        done = len(camp.done_rows()) if (Path(args.out) / "campaign.json").exists() else 0
+        if done:
+            print(f"  {done} already written in {args.out}")
+        return 0
     workers = args.workers or os.cpu_count() or 1
     where = f"the Dask cluster at {args.scheduler}" if args.scheduler else f"{workers} local worker(s)"
     print(f"campaign {spec.name}: {len(camp.runs)} runs ({len(spec.controllers)} controllers) on {where}")
@@ -394,6 +405,7 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("--csv", action="store_true", help="also write results.csv")
     cp.add_argument("--retry-failed", action="store_true", help="run the runs recorded as failed again")
     cp.add_argument("--no-figures", action="store_true")
+    cp.add_argument("--dry-run", action="store_true", help="validate and count the runs, run nothing")
     cp.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     cp.set_defaults(func=cmd_campaign)
 
