@@ -86,3 +86,12 @@ def test_bench_command(tmp_path, capsys):
     assert res["recognizer_vs_skfuzzy_max_difference"] < 1e-6
     assert set(res["plant_us_per_vehicle_by_batch"]) == {"1", "10", "100"}
     assert main(["bench", "--repeat", "1"]) == 2
+
+
+def test_run_of_a_path_following_scenario_draws_the_track_and_prints_the_criteria(tmp_path, capsys):
+    out = tmp_path / "dlc"
+    assert main(["run", "iso3888-2-40kmh-mode2", "--controller", "mmftcs", "--out", str(out), "-q"]) == 0
+    assert (out / "figures" / "path.png").stat().st_size > 10_000
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["criteria"]["dlc_passes"] is True and m["criteria"]["dlc_cone_violation_m"] == 0.0
+    assert "dlc_passes True" in capsys.readouterr().out

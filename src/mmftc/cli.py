@@ -75,6 +75,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     written = [csv_path, out / "metrics.json"]
     if not args.no_figure:
         written.append(plot_run(traj, out / "figures" / "run.png"))
+        from mmftc.sim.paths import PathFollower
+        if isinstance(scenario.steer, PathFollower):
+            from mmftc.report.figures import plot_path
+            written.append(plot_path(traj, scenario.steer.path, scenario.vehicle.body, out / "figures" / "path.png"))
     print(f"{scenario.name} with {args.controller}: {len(traj)} steps, "
           f"{'stable' if metrics['stable'] else 'DIVERGED: ' + traj.meta['divergence_reason']}")
     print(f"  yaw-rate error max {metrics['yaw_rate_error_max']:.4g} rad/s, "

@@ -104,6 +104,35 @@ def plot_run(traj: Trajectory, path: str | os.PathLike, title: str | None = None
     return _save(fig, path, 110)
 
 
+def plot_path(traj: Trajectory, path_obj, body, out: str | os.PathLike, title: str | None = None) -> Path:
+    """The ground track of a path-following run: the driver's path, the CG's track, the body's
+    outline every half second and, on the ISO 3888-2 track, the cone lines of its lanes."""
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    X, Y, psi, t = traj["X"], traj["Y"], traj["psi"], traj["t"]
+    fig, ax = plt.subplots(figsize=(11, 4.2), constrained_layout=True)
+    sel = (path_obj.x >= X.min() - 5) & (path_obj.x <= X.max() + 5)
+    ax.plot(path_obj.x[sel], path_obj.y[sel], "k--", lw=1, label="driver's path")
+    ax.plot(X, Y, lw=1.5, label="CG")
+    fwd, back, half = body.lf + body.overhang_front, body.lr + body.overhang_rear, body.width / 2
+    for k in range(0, len(t), max(1, int(round(0.5 / max(t[1] - t[0], 1e-9))) if len(t) > 1 else 1)):
+        c, s_ = np.cos(psi[k]), np.sin(psi[k])
+        corners = [(a, b) for a, b in ((fwd, half), (fwd, -half), (-back, -half), (-back, half), (fwd, half))]
+        ax.plot([X[k] + a * c - b * s_ for a, b in corners], [Y[k] + a * s_ + b * c for a, b in corners],
+                color="tab:blue", lw=0.6, alpha=0.6)
+    for g in path_obj.gates:
+        for y in (g.y_low, g.y_high):
+            ax.plot([g.x0, g.x1], [y, y], color="tab:red", lw=2)
+            ax.plot([g.x0, g.x1], [y, y], "o", color="tab:orange", ms=5)
+    ax.set_xlabel("X (m)")
+    ax.set_ylabel("Y (m; lateral scale exaggerated)")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    m = traj.meta
+    ax.set_title(title or f"{m.get('scenario', '')} — {m.get('controller', '')}")
+    return _save(fig, out, 110)
+
+
 MODE_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:gray")
 
 
