@@ -335,14 +335,12 @@ def cmd_campaign(args: argparse.Namespace) -> int:
               "run the same command again to finish it", file=sys.stderr)
         return 130
     counts["workers"] = "dask" if args.scheduler else workers
-    written = camp.write_table(csv=args.csv)
     rows = camp.rows()
-    written += write_summary(rows, Path(args.out), spec.name, counts, figures=not args.no_figures)
-    failed = sum(r.get("status") != "ok" for r in rows)
+    written = camp.write_table(csv=args.csv, rows=rows)
+    s, more = write_summary(rows, Path(args.out), spec.name, counts, figures=not args.no_figures)
+    written += more
     print(f"{len(rows)} runs written ({counts['ran']} run now in {counts['wall_s']:.1f} s, "
-          f"{counts['skipped']} already done), {failed} failed")
-    import json as _json
-    s = _json.loads((Path(args.out) / "summary.json").read_text())
+          f"{counts['skipped']} already done), {s['failed']} failed")
     for c, st in s["controllers"].items():
         y = st["yaw_rate_error_max"] or {}
         share = "-" if st["stable_share"] is None else f"{st['stable_share']:.3f}"

@@ -130,8 +130,9 @@ class Campaign:
                     pass
         return rows
 
-    def pending(self, retry_failed: bool = False) -> list[Run]:
-        done = self.done_rows()
+    def pending(self, retry_failed: bool = False, done: dict[str, dict] | None = None) -> list[Run]:
+        """The runs without a row (and, with ``retry_failed``, those recorded as failed)."""
+        done = self.done_rows() if done is None else done
         return [r for r in self.runs if r.run_id not in done
                 or (retry_failed and done[r.run_id].get("status") == "failed")]
 
@@ -143,13 +144,13 @@ class Campaign:
         done = self.done_rows()
         return [done[r.run_id] for r in self.runs if r.run_id in done]
 
-    def write_table(self, csv: bool = False) -> list[Path]:
-        """results.parquet (and results.csv) from the written rows, atomically."""
+    def write_table(self, csv: bool = False, rows: list[dict] | None = None) -> list[Path]:
+        """results.parquet (and results.csv) from the written rows (``rows``, or read), atomically."""
         import pyarrow as pa
         import pyarrow.csv as pacsv
         import pyarrow.parquet as pq
 
-        rows = self.rows()
+        rows = self.rows() if rows is None else rows
         keys: list[str] = []
         for r in rows:
             keys.extend(k for k in r if k not in keys)
@@ -173,12 +174,12 @@ class Campaign:
             progress: Callable[[int, int, int, float | None], None] | None = None) -> dict:
         """Run what is missing; returns counts.  ``progress(done, failed, total, eta_s)``."""
         self.prepare()
-        todo = self.pending(retry_failed)
+        done = self.done_rows()
+        todo = self.pending(retry_failed, done)
         total = len(self.runs)
         done_before = total - len(todo)
         counts = {"total": total, "skipped": done_before, "ran": 0, "failed": 0}
-        failed_before = sum(1 for r in self.done_rows().values() if r.get("status") == "failed"
-                            and not retry_failed)
+        failed_before = 0 if retry_failed else sum(r.get("status") == "failed" for r in done.values())
         t_start = time.perf_counter()
 
         def finished(row: dict) -> None:

@@ -211,15 +211,8 @@ def load_campaign_file(path: str | Path) -> tuple[CampaignSpec, Path]:
             p = shipped[str(path)]
         else:
             raise UnknownNameError("campaign", str(path), list(shipped))
-    try:
-        text = p.read_text()
-    except OSError as e:
-        raise UserInputError(f"cannot read campaign file {p}: {e.strerror}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise UserInputError(f"{p}: not valid TOML: {e}") from None
-    return parse_campaign(data, str(p)), p.resolve().parent
+    from mmftc.sim.scenario import read_toml
+    return parse_campaign(read_toml(p, "campaign"), str(p)), p.resolve().parent
 
 
 def shipped_campaigns() -> dict[str, Path]:
@@ -233,16 +226,10 @@ def shipped_campaigns() -> dict[str, Path]:
 
 def _base_scenario(name: str, folder: Path) -> tuple[dict, str]:
     """The base scenario's TOML as a dict, and a short label for it."""
-    from mmftc.sim.scenario import _shipped_dir, shipped_scenarios
+    from mmftc.sim.scenario import _shipped_dir, read_toml, shipped_scenarios
     p = Path(name)
     if p.suffix == ".toml":
-        f = p if p.is_absolute() else folder / p
-        try:
-            return tomllib.loads(f.read_text()), p.stem
-        except OSError as e:
-            raise UserInputError(f"cannot read scenario file {f}: {e.strerror}") from None
-        except tomllib.TOMLDecodeError as e:
-            raise UserInputError(f"{f}: not valid TOML: {e}") from None
+        return read_toml(p if p.is_absolute() else folder / p), p.stem
     known = shipped_scenarios()
     if name not in known:
         raise UnknownNameError("scenario", name, list(known))
@@ -326,7 +313,7 @@ def expand(spec: CampaignSpec, folder: Path | str = ".", validate: bool = True) 
             sc_params = {"family": fam.name, "scenario": label, "speed": v if v is not None else
                          d.get("speed", {}).get("initial"), "mu": mu, "seed": seed,
                          **{k: c for k, c in case.items() if not k.startswith("_")}}
-            d["name"] = f"{label}"
+            d["name"] = label
             if validate:
                 try:
                     parse_scenario(d, f"{where} {label}")

@@ -185,7 +185,8 @@ def _save(fig, path: Path) -> None:
 
 
 def write_summary(rows: list[dict], out: Path, name: str, wall: dict | None = None,
-                  figures: bool = True) -> list[Path]:
+                  figures: bool = True) -> tuple[dict, list[Path]]:
+    """Write summary.json, summary.md and the figures; returns the summary and the paths."""
     s = summarise(rows, name)
     if wall:
         s["last_session"] = wall
@@ -194,4 +195,4 @@ def write_summary(rows: list[dict], out: Path, name: str, wall: dict | None = No
     written = [out / "summary.json", out / "summary.md"]
     if figures and rows:
         written += plot_summary(rows, out / "figures")
-    return written
+    return s, written

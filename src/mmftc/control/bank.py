@@ -15,8 +15,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mmftc.control.lqr_mpc import (LQRMPC, LQRDesign, MPCConfig, MPCResult, StepModel, design_lqr,
-                                   predict_free, step_model)
+from mmftc.control.lqr_mpc import (LQRMPC, STATUS_OK, LQRDesign, MPCConfig, MPCResult, StepModel,
+                                   design_lqr, predict_free, step_model)
 from mmftc.control.observer import ObserverConfig, StuckFaultObserver
 from mmftc.control.scaling import Scaling
 from mmftc.faults import TYPICAL_MODES, TypicalMode
@@ -115,14 +115,14 @@ class ControllerBank:
         (Compiled, ``fastlin.py``, when ``BankConfig.compiled``: then ``StepContext.mp`` is None.)"""
         x = np.asarray(obs.x, dtype=float)
         if self._lin is not None:
+            ref = np.asarray(obs.ref, dtype=float)
             Phi, Bxi, g = np.empty((8, 8)), np.empty((8, 6)), np.empty(8)
             xi0, xi_ref, steer = np.empty(8), np.empty(8), np.empty(2)
             self._lin.linearise(self._lin_p, x, float(obs.v), float(obs.ax), float(obs.ay), float(obs.mu),
                                 float(self.Ts), bool(self.config.loads_from_imu),
-                                self.config.stiffness == "secant", np.asarray(obs.ref, dtype=float),
-                                Phi, Bxi, g, xi0, xi_ref, steer)
+                                self.config.stiffness == "secant", ref, Phi, Bxi, g, xi0, xi_ref, steer)
             return StepContext(model=StepModel(Phi=Phi, B_xi=Bxi, g=g, v=float(obs.v)), mp=None, xi0=xi0,
-                               xi_ref=xi_ref, ref=np.asarray(obs.ref, dtype=float), steer_now=steer,
+                               xi_ref=xi_ref, ref=ref, steer_now=steer,
                                v=float(obs.v), mu=float(obs.mu))
         fz = quasi_static_loads(obs.ax, obs.ay, self.vehicle.body) if self.config.loads_from_imu else None
         if fz is None and self.config.stiffness == "origin":
@@ -154,7 +154,6 @@ class ControllerBank:
 
     def _solve_compiled(self, ctx: StepContext, modes: list[int], delta_hat) -> dict[int, MPCResult]:
         """All modes' QPs in one compiled call; DAQP only where a constraint is active."""
-        from mmftc.control.lqr_mpc import STATUS_OK
         cfg = self.config.mpc
         if not modes:
             return {}

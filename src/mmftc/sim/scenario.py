@@ -337,17 +337,21 @@ def parse_scenario(data: dict, source: str = "<memory>") -> Scenario:
     return build_scenario(spec, source)
 
 
-def load_scenario_file(path: str | Path) -> Scenario:
+def read_toml(path: str | Path, what: str = "scenario") -> dict:
+    """A TOML file as a dict; an unreadable file or bad TOML is a UserInputError naming the file."""
     path = Path(path)
     try:
         text = path.read_text()
     except OSError as e:
-        raise UserInputError(f"cannot read scenario file {path}: {e.strerror}") from None
+        raise UserInputError(f"cannot read {what} file {path}: {e.strerror}") from None
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise UserInputError(f"{path}: not valid TOML: {e}") from None
-    return parse_scenario(data, str(path))
+
+
+def load_scenario_file(path: str | Path) -> Scenario:
+    return parse_scenario(read_toml(path), str(path))
 
 
 def _shipped_dir():
