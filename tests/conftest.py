@@ -5,7 +5,7 @@ import pytest
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
-from mmftc.control.baselines import speed_hold_torques  # noqa: E402
+from mmftc.vehicle.reference import speed_hold_torques  # noqa: E402
 from mmftc.params import vehicle_preset  # noqa: E402
 from mmftc.vehicle.plant import Plant  # noqa: E402
 

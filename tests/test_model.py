@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from conftest import run_open_loop
-from mmftc.control.baselines import speed_hold_torques
+from mmftc.vehicle.reference import speed_hold_torques
 from mmftc.vehicle.plant import quasi_static_loads
 from mmftc.vehicle.model import (S_STEER, ModelParams, derivatives, discrete_linear, jacobians,
                                  predict, zoh_integral)

@@ -10,7 +10,7 @@ Eng. 41:531, 2019) and a workbench around it.  The small public API:
 >>> metrics = mmftc.compute_metrics(traj)
 """
 
-__version__ = "0.1.0"
+from mmftc._version import __version__  # noqa: E402
 
 from mmftc.control.base import (Command, Controller, Observation, controller_names,  # noqa: E402
                                 make_controller, register_controller)

@@ -265,7 +265,7 @@ def plant_vs_commonroad(seconds: float = 6.0, Ts: float = 0.05) -> dict:
     from vehiclemodels.parameters_vehicle2 import parameters_vehicle2
     from vehiclemodels.vehicle_dynamics_mb import vehicle_dynamics_mb
 
-    from mmftc.control.baselines import speed_hold_torques
+    from mmftc.vehicle.reference import speed_hold_torques
     from mmftc.params import vehicle_preset
     from mmftc.sim.manoeuvres import Step
     from mmftc.vehicle.plant import Plant

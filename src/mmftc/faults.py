@@ -253,6 +253,8 @@ TYPICAL_MODES: dict[int, TypicalMode] = {
     )
 }
 NORMAL_MODE = 8
+MODES: tuple[int, ...] = tuple(sorted(TYPICAL_MODES))
+"""The typical mode numbers, 1..8 (the one home of this list)."""
 UNCLASSIFIED_MODE = 0
 """True-mode label of a fault that matches no typical mode."""
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from enum import IntEnum
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -67,13 +68,24 @@ class Observation:
         return math.isfinite(total + float(self.v) + float(self.delta_driver))
 
 
+class Status(IntEnum):
+    """What a controller's step did (``Command.status``, the record's ``ctrl_status``)."""
+
+    OK = 0
+    """The control law as designed (every QP solved)."""
+    FALLBACK = 1
+    """A QP failed or was infeasible: that mode's clipped LQR law was used (``qp_fallbacks``)."""
+    INVALID_INPUT = 2
+    """The observation was not valid: the last command was held."""
+
+
 @dataclass(frozen=True)
 class Command:
     """A controller's output: u = [delta_f, delta_r, T_fl, T_fr, T_rl, T_rr] and what to log."""
 
     u: np.ndarray
-    status: int = 0
-    """0: normal; anything else: a fallback was used (the meaning is the controller's)."""
+    status: int = Status.OK
+    """A :class:`Status`."""
     info: dict[str, float] = field(default_factory=dict)
     """Scalars to put in the trajectory record, one column each (e.g. lambda_1..lambda_8)."""
 

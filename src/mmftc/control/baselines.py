@@ -12,19 +12,7 @@ import numpy as np
 
 from mmftc.control.base import Command, Observation, register_controller
 from mmftc.params import Vehicle
-from mmftc.vehicle.reference import longitudinal_demand
-
-
-def speed_hold_torques(v: float, v_ref: float, vehicle: Vehicle, gain: float = 1.0) -> np.ndarray:
-    """Equal wheel torques that hold the target speed: ``r (F_x/4 + f_r Fz_i)``, clipped, N·m.
-
-    F_x is :func:`mmftc.vehicle.reference.longitudinal_demand`.
-    """
-    b = vehicle.body
-    fx = float(longitudinal_demand(v, v_ref, b, gain))
-    t = b.r * (fx / 4.0 + b.rolling_resistance * np.asarray(b.static_loads()))
-    lim = vehicle.limits.torque_max
-    return np.clip(t, -lim, lim)
+from mmftc.vehicle.reference import speed_hold_torques
 
 
 class PassiveController:

@@ -42,13 +42,12 @@ import daqp
 import numpy as np
 from scipy.linalg import null_space, solve_discrete_are
 
+from mmftc.control.base import Status
 from mmftc.control.scaling import Scaling
 from mmftc.params import Vehicle
 from mmftc.vehicle.model import S_STEER, ModelParams, derivatives, jacobians, zoh_integral
 
-STATUS_OK = 0
-STATUS_FALLBACK = 1
-STATUS_INVALID_INPUT = 2
+STATUS_OK, STATUS_FALLBACK, STATUS_INVALID_INPUT = Status.OK, Status.FALLBACK, Status.INVALID_INPUT
 
 _KAPPA = slice(4, 8)
 _ALPHA = slice(2, 4)

@@ -26,15 +26,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mmftc import __version__
+from mmftc._version import __version__
 from mmftc.control.base import Controller, Observation
-from mmftc.control.baselines import speed_hold_torques
 from mmftc.params import ACTUATORS, STATE_NAMES, WHEELS, ActuatorLimits
 from mmftc.sim.scenario import Scenario
 from mmftc.sim.trajectory import Trajectory
 from mmftc.vehicle.model import ModelParams
 from mmftc.vehicle.plant import IGAMMA, IVX, PLANT_STATE_NAMES, Plant, PlantConfig
-from mmftc.vehicle.reference import ReferenceConfig, reference
+from mmftc.vehicle.reference import ReferenceConfig, reference, speed_hold_torques
 
 REF_NAMES = ("beta_r", "gamma_r", "alpha_fr", "alpha_rr") + tuple(f"kappa_r_{w}" for w in WHEELS)
 CMD_NAMES = tuple(f"u_{a}" for a in ACTUATORS)

@@ -25,7 +25,7 @@ import numpy as np
 
 from mmftc._jit import AVAILABLE as JIT
 from mmftc._jit import njit
-from mmftc.params import G, TyreParams, VehicleParams
+from mmftc.params import G, TyreParams, Vehicle, VehicleParams
 from mmftc.vehicle.model import ModelParams
 from mmftc.vehicle.plant import quasi_static_loads
 from mmftc.vehicle.tyre import magic_formula, magic_formula_slope, peak_slip, slip_stiffness
@@ -68,6 +68,18 @@ def aero_drag(v, body: VehicleParams):
 def longitudinal_demand(v, v_ref, body: VehicleParams, gain: float = 1.0):
     """Total tyre force that holds the target speed: ``m k_v (v_ref - v) + F_aero(v)``, N."""
     return body.m * gain * (np.asarray(v_ref, dtype=float) - np.asarray(v, dtype=float)) + aero_drag(v, body)
+
+
+def speed_hold_torques(v: float, v_ref: float, vehicle: Vehicle, gain: float = 1.0) -> np.ndarray:
+    """Equal wheel torques that hold the target speed: ``r (F_x/4 + f_r Fz_i)``, clipped, N·m.
+
+    F_x is :func:`longitudinal_demand`.
+    """
+    b = vehicle.body
+    fx = float(longitudinal_demand(v, v_ref, b, gain))
+    t = b.r * (fx / 4.0 + b.rolling_resistance * np.asarray(b.static_loads()))
+    lim = vehicle.limits.torque_max
+    return np.clip(t, -lim, lim)
 
 
 @njit(cache=True)
