@@ -22,7 +22,8 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from mmftc.control.base import Observation, make_controller  # noqa: E402
+from mmftc.control.base import Observation  # noqa: E402
+from mmftc.control.registry import make_controller
 from mmftc.control.bank import ControllerBank  # noqa: E402
 from mmftc.control.lqr_mpc import design_lqr, step_model  # noqa: E402
 from mmftc.sim.loop import simulate  # noqa: E402

@@ -17,7 +17,8 @@ from hypothesis import strategies as st
 
 from mmftc.campaign import Campaign, expand, load_campaign_file, parse_campaign
 from mmftc.cli import main
-from mmftc.control.base import Command, register_controller
+from mmftc.control.base import Command
+from mmftc.control.registry import register_controller
 from mmftc.errors import UserInputError
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from mmftc.control.base import controller_names, make_controller
+from mmftc.control.registry import controller_names, make_controller
 from mmftc.faults import MOTOR_STUCK_DELTA, STEER_STUCK_DELTA
 from mmftc.params import WHEELS
 from mmftc.sim.loop import simulate

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mmftc.modeset import load_modeset, modeset_fis
+from mmftc.recognizer.modeset import load_modeset, modeset_fis
 from mmftc.recognizer.fuzzy import FIS, MF, Rule, Variable
 
 skfuzzy = pytest.importorskip("skfuzzy")

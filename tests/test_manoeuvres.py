@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from mmftc.control.base import make_controller
+from mmftc.control.registry import make_controller
 from mmftc.errors import UserInputError
 from mmftc.sim import manoeuvres, paths
 from mmftc.sim.criteria import lane_change_criteria, manoeuvre_criteria, step_criteria

@@ -8,8 +8,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mmftc.cli import main
-from mmftc.control.base import make_controller
+from mmftc.control.registry import make_controller
 from mmftc.faults import MOTOR_STUCK_DELTA, STEER_STUCK_DELTA
+from mmftc.recognizer.recognizer import Recognizer, Residual
 from mmftc.recognizer.residual import ResidualRecognizer
 from mmftc.sim.loop import simulate
 from mmftc.sim.metrics import METRIC_KEYS, compute_metrics
@@ -19,9 +20,9 @@ U = np.array([0.03, 0.004, 300.0, 320.0, 280.0, 310.0])
 
 
 def _steady(rec, residual, n=10):
-    rec.reset()
+    state = rec.initial_state()
     for _ in range(n):
-        r = rec.recognize(None, (residual, U))
+        r, state = rec.recognize(state, None, Residual(residual, U))
     return r
 
 
@@ -42,8 +43,8 @@ def test_residual_recognizer_reads_each_mode_from_its_residual(mode, residual):
 
 def test_zero_command_is_taken_as_healthy():
     rec = ResidualRecognizer()
-    rec.reset()
-    r = rec.recognize(None, (np.zeros(6), np.zeros(6)))
+    assert isinstance(rec, Recognizer)
+    r, _ = rec.recognize(rec.initial_state(), None, Residual(np.zeros(6), np.zeros(6)))
     assert r.mode == 8
 
 
@@ -51,7 +52,7 @@ def test_zero_command_is_taken_as_healthy():
 @given(st.lists(st.floats(-1e4, 1e4), min_size=12, max_size=12))
 def test_residual_weights_sum_to_one(v):
     rec = ResidualRecognizer()
-    lam = rec.recognize(None, (np.array(v[:6]), np.array(v[6:]))).lambdas
+    lam = rec.recognize(rec.initial_state(), None, Residual(np.array(v[:6]), np.array(v[6:])))[0].lambdas
     assert abs(lam.sum() - 1) < 1e-12 and np.all((lam >= 0) & (lam <= 1))
 
 

@@ -8,7 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mmftc.control.base import Observation
-from mmftc.modeset import build_modeset, load_modeset, modeset_json
+from mmftc.calibration import build_modeset
+from mmftc.recognizer.modeset import load_modeset, modeset_json
 from mmftc.recognizer.recognizer import FuzzyRecognizer, Recognizer, normalise
 from mmftc.studies import recognition_study
 
@@ -46,7 +47,8 @@ def test_recognize_an_observation(rec):
     ref[2] -= 1e-4
     obs = Observation(k=0, t=0.0, x=x, ref=ref, v=20.0, v_ref=20.0, delta_driver=0.026, mu=1.0,
                       u_prev=np.zeros(6))
-    r = rec.recognize(obs)
+    r, state = rec.recognize(rec.initial_state(), obs, None)
+    assert state is None
     np.testing.assert_allclose(r.features, [3e-6, 1e-4, 0.00085])
     assert r.mode == 8 and abs(r.lambdas.sum() - 1) < 1e-12
 

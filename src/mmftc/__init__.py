@@ -12,8 +12,9 @@ Eng. 41:531, 2019) and a workbench around it.  The small public API:
 
 from mmftc._version import __version__  # noqa: E402
 
-from mmftc.control.base import (Command, Controller, Observation, controller_names,  # noqa: E402
-                                make_controller, register_controller)
+from mmftc.control.base import Command, Controller, Observation, Status  # noqa: E402
+from mmftc.control.registry import (Param, controller_names, controller_params,  # noqa: E402
+                                    make_controller, register_controller)
 from mmftc.faults import (TYPICAL_MODES, ActuatorFault, FaultEvent, FaultPlan,  # noqa: E402
                           FaultSchedule, ModeSchedule, loss_of_effectiveness, offset, stuck)
 from mmftc.params import (ActuatorLimits, MagicFormula, StabilityLimits, TyreParams,  # noqa: E402
@@ -27,7 +28,8 @@ from mmftc.vehicle.plant import Plant, PlantConfig  # noqa: E402
 from mmftc.vehicle.reference import ReferenceConfig, reference  # noqa: E402
 
 __all__ = [
-    "__version__", "Command", "Controller", "Observation", "controller_names", "make_controller",
+    "__version__", "Command", "Controller", "Observation", "Status", "Param", "controller_names",
+    "controller_params", "make_controller",
     "register_controller", "TYPICAL_MODES", "ActuatorFault", "FaultEvent", "FaultPlan",
     "FaultSchedule", "ModeSchedule", "loss_of_effectiveness", "offset", "stuck", "ActuatorLimits",
     "MagicFormula", "StabilityLimits", "TyreParams", "Vehicle", "VehicleParams", "surface",

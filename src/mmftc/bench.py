@@ -25,9 +25,11 @@ import os
 import platform
 import statistics
 import time
-from dataclasses import replace
 
 import numpy as np
+
+from mmftc.faults import MODES
+from mmftc.recognizer.recognizer import Residual
 
 
 def _median_us(fn, repeat: int) -> float:
@@ -41,7 +43,8 @@ def _median_us(fn, repeat: int) -> float:
 
 def _representative(controller_name: str = "mmftcs", sample: int = 260):
     """A controller that has run Test 2 up to ``sample``, and the observation there."""
-    from mmftc.control.base import Observation, make_controller
+    from mmftc.control.base import Observation
+    from mmftc.control.registry import make_controller
     from mmftc.sim.loop import simulate
     from mmftc.sim.scenario import load_scenario
 
@@ -64,17 +67,10 @@ def _representative(controller_name: str = "mmftcs", sample: int = 260):
 
 def _step_time(controller, obs, repeat: int) -> float:
     """Median of one step from the same state (the controller's state is restored each time)."""
-    saved = controller.state
-    saved_rec = getattr(controller, "recognizer", None)
-    saved_rec_state = getattr(saved_rec, "state", None)
-    saved_lam = getattr(controller, "_lam_f", None)
+    saved = controller.snapshot()
 
     def one():
-        controller.state = saved
-        if saved_rec is not None and saved_rec_state is not None:
-            saved_rec.state = saved_rec_state
-        if saved_lam is not None:
-            controller._lam_f = saved_lam
+        controller.restore(saved)
         controller.step(obs)
 
     one()
@@ -91,24 +87,20 @@ def step_breakdown(repeat: int = 500) -> dict:
     ctx = bank.prepare(obs)
     ost2 = bank.observer.update(ost, obs.x)
     rec = ctrl.recognizer
-    rec_state = rec.state
-    residual = (ost2.delta_raw, np.asarray(obs.u_prev, dtype=float))
-    results = bank.solve(ctx, range(1, 9), dhat)
-
-    def recognise():
-        rec.state = rec_state
-        rec.recognize(obs, residual)
+    rec_state = ctrl.state.recognizer
+    residual = Residual(ost2.delta_raw, np.asarray(obs.u_prev, dtype=float))
+    lam = rec.recognize(rec_state, obs, residual)[0].lambdas
+    results = bank.solve(ctx, MODES, dhat)
 
     ws = bank._fast_ws.get(8)
     out = {
         "linearise": _median_us(lambda: bank.prepare(obs), repeat),
         "observer_update": _median_us(lambda: bank.observer.update(ost, obs.x), repeat),
-        "recognizer": _median_us(recognise, repeat),
-        "eight_qps": _median_us(lambda: bank.solve(ctx, range(1, 9), dhat), repeat),
-        "blend": _median_us(lambda: ctrl.combine(obs, results), repeat),
+        "recognizer": _median_us(lambda: rec.recognize(rec_state, obs, residual), repeat),
+        "eight_qps": _median_us(lambda: bank.solve(ctx, MODES, dhat), repeat),
+        "blend": _median_us(lambda: ctrl.combine(obs, results, lam), repeat),
         "observer_record": _median_us(lambda: bank.observer.record(ost2, ctx.xi0, ctx.model, results[8].u), repeat),
     }
-    rec.state = rec_state
     out["modes_needing_the_solver"] = int((~ws.FEAS).sum()) if ws is not None else None
     return out
 
@@ -159,7 +151,7 @@ def recognizer_vs_skfuzzy(n: int = 100) -> dict:
             "recognizer_vs_skfuzzy_max_difference": err}
 
 
-def cvxpy_bank(bank, ctx, modes=range(1, 9)):
+def cvxpy_bank(bank, ctx, modes=MODES):
     """The same MPC problems formulated in cvxpy, the way a user would write them: one
     parametrised problem per mode (states as variables, the dynamics as equality constraints,
     DPP parameters for everything that changes per sample), solved with the same solver (DAQP).
@@ -242,12 +234,12 @@ def bank_vs_cvxpy(repeat: int = 30) -> dict:
     ctx = bank.prepare(obs)
     peer = cvxpy_bank(bank, ctx)
     theirs_u = peer(ctx, dhat)                       # also compiles the problems (canonicalisation)
-    ours_u = bank.solve(ctx, range(1, 9), dhat)
+    ours_u = bank.solve(ctx, MODES, dhat)
     umax = np.asarray(sc.vehicle.limits.u_max)
-    diff = max(float(np.max(np.abs(theirs_u[m] - ours_u[m].u) / umax)) for m in range(1, 9))
+    diff = max(float(np.max(np.abs(theirs_u[m] - ours_u[m].u) / umax)) for m in MODES)
     if diff > 1e-4:
         raise AssertionError(f"cvxpy and the bank disagree by {diff:g} of the limits")
-    ours = _median_us(lambda: bank.solve(ctx, range(1, 9), dhat), repeat * 10)
+    ours = _median_us(lambda: bank.solve(ctx, MODES, dhat), repeat * 10)
     theirs = _median_us(lambda: peer(ctx, dhat), repeat)
     return {"bank_qps_us": ours, "cvxpy_qps_us": theirs, "bank_vs_cvxpy_ratio": theirs / ours,
             "bank_vs_cvxpy_max_difference": diff}
@@ -333,9 +325,8 @@ def print_results(res: dict, json_path=None) -> None:
 
 def run_bench(repeat: int = 200, quick: bool = False) -> dict:
     from mmftc.control.bank import BankConfig
-    from mmftc.control.lqr_mpc import MPCConfig
     from mmftc.control.mmftcs import MMFTCSController
-    from mmftc.control.base import make_controller
+    from mmftc.control.registry import make_controller
     from mmftc.params import vehicle_preset
     from mmftc.sim.loop import simulate
     from mmftc.sim.scenario import load_scenario
@@ -346,21 +337,18 @@ def run_bench(repeat: int = 200, quick: bool = False) -> dict:
     res["mmftcs_step_us"] = _step_time(ctrl, obs, repeat)
     bank = ctrl.bank
     dhat = ctrl.state.observer.delta_hat
-    res["bank_step_us"] = _median_us(lambda: bank.solve(bank.prepare(obs), range(1, 9), dhat), repeat)
+    res["bank_step_us"] = _median_us(lambda: bank.solve(bank.prepare(obs), MODES, dhat), repeat)
 
     by_h = {}
     for h in ((2, 5) if quick else (2, 5, 10, 20)):
-        c = MMFTCSController(sc.vehicle, sc.Ts, "residual",
-                             BankConfig(mpc=replace(MPCConfig(), horizon=h)))
-        c.reset()
+        c = make_controller("mmftcs", sc.vehicle, sc.Ts, horizon=h)
         c.step(obs)
         by_h[str(h)] = _step_time(c, obs, max(repeat // 4, 10))
     res["mmftcs_step_us_by_horizon"] = by_h
     res["mmftcs_step_breakdown_us"] = step_breakdown(repeat)
-    ref_ctrl = MMFTCSController(sc.vehicle, sc.Ts, "residual", BankConfig(compiled=False))
-    ref_ctrl.reset()
+    ref_ctrl = MMFTCSController(sc.vehicle, sc.Ts, config=BankConfig(compiled=False))
     ref_ctrl.step(obs)
-    ref_ctrl.state = ctrl.state
+    ref_ctrl.restore(ctrl.snapshot())
     res["mmftcs_step_us_numpy_reference"] = _step_time(ref_ctrl, obs, max(repeat // 4, 10))
 
     try:

@@ -49,22 +49,55 @@ def _progress_bar(label: str, stream=None):
     return update
 
 
+def _controller_names(text: str) -> list[str]:
+    """Comma-separated controller names, each checked against the registry."""
+    from mmftc.control.registry import check_controller_names
+    return check_controller_names(c.strip() for c in text.split(",") if c.strip())
+
+
+def _settings_for(names: list[str], settings: list[str]) -> dict[str, dict]:
+    """``--set [CONTROLLER:]PARAM=VALUE`` for several controllers: with a controller named, for
+    that one; without, for every one of ``names`` that has the parameter (at least one must)."""
+    from mmftc.control.registry import controller_params, parse_settings
+
+    out: dict[str, list[str]] = {n: [] for n in names}
+    for s in settings:
+        head, eq, _ = s.partition("=")
+        target, colon, param = head.partition(":")
+        if colon:
+            if target not in out:
+                raise UserInputError(f"--set {s!r}: controller {target!r} is not in this run; "
+                                     f"its controllers: {', '.join(names)}")
+            out[target].append(s[len(target) + 1:])
+            continue
+        having = [n for n in names if any(p.name == head.strip() for p in controller_params(n))]
+        if not eq or not having:
+            allowed = sorted({p.name for n in names for p in controller_params(n)})
+            raise UserInputError(f"--set {s!r}: no controller of this run has a parameter {head.strip()!r}; "
+                                 f"their parameters: {', '.join(allowed)}")
+        for n in having:
+            out[n].append(s)
+    return {n: parse_settings(n, v) for n, v in out.items() if v}
+
+
 def cmd_run(args: argparse.Namespace) -> int:
-    from mmftc.control.base import make_controller
+    from mmftc.control.registry import entry, make_controller, parse_settings
     from mmftc.report.figures import plot_run
     from mmftc.sim.loop import simulate
     from mmftc.sim.metrics import compute_metrics
     from mmftc.sim.scenario import load_scenario
     from mmftc.sim.trajectory import atomic_write_json
 
+    entry(args.controller)
+    params = parse_settings(args.controller, args.set)
     scenario = load_scenario(args.scenario)
-    controller = make_controller(args.controller, scenario.vehicle, scenario.Ts)
+    controller = make_controller(args.controller, scenario.vehicle, scenario.Ts, **params)
     out = Path(args.out)
     progress = None if args.quiet else _progress_bar(f"{scenario.name} / {args.controller}")
     traj = simulate(scenario, controller, progress=progress)
     metrics = compute_metrics(traj)
     csv_path = traj.to_csv(out / "trajectory.csv")
-    record = {"scenario": scenario.name, "controller": args.controller, "metrics": metrics}
+    record = {"scenario": scenario.name, "controller": args.controller, "params": params, "metrics": metrics}
     from mmftc.sim.criteria import manoeuvre_criteria
     crit = {k: v for k, v in manoeuvre_criteria(traj, scenario).items() if v is not None}
     if crit:
@@ -90,14 +123,10 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_paper(args: argparse.Namespace) -> int:
-    from mmftc.control.base import controller_names
-    from mmftc.errors import UnknownNameError
     from mmftc.paper import CONTROLLERS, TESTS, run_paper
 
-    names = [c.strip() for c in args.controllers.split(",")] if args.controllers else list(CONTROLLERS)
-    for c in names:
-        if c not in controller_names():
-            raise UnknownNameError("controller", c, controller_names())
+    names = _controller_names(args.controllers) if args.controllers else list(CONTROLLERS)
+    params = _settings_for(names, args.set)
     bars: dict = {}
 
     def progress(label, done, total):
@@ -105,7 +134,8 @@ def cmd_paper(args: argparse.Namespace) -> int:
             bars[label] = _progress_bar(label)
         bars[label](done, total)
 
-    summary = run_paper(args.out, names, TESTS, steps=args.steps, progress=None if args.quiet else progress)
+    summary = run_paper(args.out, names, TESTS, steps=args.steps, progress=None if args.quiet else progress,
+                        params=params)
     out = Path(args.out)
     for test, by in summary["tests"].items():
         print(f"{test}: " + "; ".join(
@@ -138,8 +168,22 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
 
 
 def cmd_controllers(args: argparse.Namespace) -> int:
-    from mmftc.control.base import controller_summaries
+    from mmftc.control.registry import controller_params, controller_summaries, entry
 
+    if args.params:
+        e = entry(args.params)
+        print(f"{e.name}: {e.summary}")
+        if e.fixed:
+            print("fixed: " + ", ".join(f"{k} = {v!r}" for k, v in e.fixed.items()))
+        ps = controller_params(e.name)
+        if not ps:
+            print("no parameters")
+            return 0
+        w = max(len(p.name) for p in ps)
+        print(f"parameters (mmftc run SCENARIO --controller {e.name} --set NAME=VALUE):")
+        for p in ps:
+            print(f"  {p.name:<{w}}  default {p.default!r}; {p.allowed()}; {p.help}")
+        return 0
     items = controller_summaries()
     w = max(len(k) for k in items)
     for name, desc in items.items():
@@ -151,7 +195,7 @@ def cmd_vehicle(args: argparse.Namespace) -> int:
     import dataclasses
     import math
 
-    from mmftc.params import vehicle_preset
+    from mmftc.params import G, vehicle_preset
     from mmftc.vehicle.model import ModelParams
     from mmftc.vehicle.tyre import peak_slip
 
@@ -176,14 +220,14 @@ def cmd_vehicle(args: argparse.Namespace) -> int:
     print(f"  cornering stiffness C_f    {mp.C_af:.1f} N/rad (front axle, eq. 6)")
     print(f"  cornering stiffness C_r    {mp.C_ar:.1f} N/rad (rear axle, eq. 6)")
     print(f"  slip stiffness C_k         {', '.join(f'{c:.1f}' for c in mp.C_k)} N (eq. 4)")
-    print(f"  understeer gradient K      {K:.4e} s^2/m^2  (K L = {math.degrees(K * mp.L) * 9.81:.2f} deg/g)")
+    print(f"  understeer gradient K      {K:.4e} s^2/m^2  (K L = {math.degrees(K * mp.L) * G:.2f} deg/g)")
     if K > 0:
         print(f"  characteristic speed       {1 / math.sqrt(K):.1f} m/s")
     for v in (10.0, 20.0, 30.0):
         print(f"  yaw-rate gain at {v:>4.0f} m/s   {v / (mp.L * (1 + K * v * v)):.4f} 1/s")
     msh = b.m_sprung * b.h_s
-    print(f"  roll gradient              {math.degrees(msh / (b.K_roll - msh * 9.81)) * 9.81:.2f} deg/g")
-    print(f"  roll natural frequency     {math.sqrt((b.K_roll - msh * 9.81) / b.Ix) / (2 * math.pi):.2f} Hz")
+    print(f"  roll gradient              {math.degrees(msh / (b.K_roll - msh * G)) * G:.2f} deg/g")
+    print(f"  roll natural frequency     {math.sqrt((b.K_roll - msh * G) / b.Ix) / (2 * math.pi):.2f} Hz")
     return 0
 
 
@@ -212,15 +256,10 @@ def cmd_robustness(args: argparse.Namespace) -> int:
 
 
 def cmd_modes(args: argparse.Namespace) -> int:
-    from mmftc.control.base import controller_names
-    from mmftc.errors import UnknownNameError
     from mmftc.sim.trajectory import atomic_write_json, atomic_write_text
     from mmftc.studies import mode_hold_markdown, mode_hold_study
 
-    names = [c.strip() for c in args.controllers.split(",") if c.strip()]
-    for c in names:
-        if c not in controller_names():
-            raise UnknownNameError("controller", c, controller_names())
+    names = _controller_names(args.controllers)
     out = Path(args.out)
     progress = None if args.quiet else _progress_bar("modes", )
     rows = mode_hold_study(names, speed=args.speed, steer_deg=args.steer_deg, onset=args.onset,
@@ -237,12 +276,9 @@ def cmd_modes(args: argparse.Namespace) -> int:
 
 
 def cmd_modeset(args: argparse.Namespace) -> int:
-    from mmftc.control.base import controller_names
-    from mmftc.errors import UnknownNameError
-    from mmftc.modeset import Calibration, build_modeset, write_modeset
+    from mmftc.calibration import Calibration, build_modeset, write_modeset
 
-    if args.controller not in controller_names():
-        raise UnknownNameError("controller", args.controller, controller_names())
+    _controller_names(args.controller)
     cal = Calibration(controller=args.controller, speed=args.speed, steer_deg=args.steer_deg)
     progress = None if args.quiet else _progress_bar("modeset")
     ms = build_modeset(cal, progress)
@@ -258,14 +294,11 @@ def cmd_modeset(args: argparse.Namespace) -> int:
 
 
 def cmd_recognition(args: argparse.Namespace) -> int:
-    from mmftc.control.base import controller_names
-    from mmftc.errors import UnknownNameError
     from mmftc.recognizer.recognizer import FuzzyRecognizer
     from mmftc.sim.trajectory import atomic_write_json, atomic_write_text
     from mmftc.studies import recognition_markdown, recognition_study
 
-    if args.controller not in controller_names():
-        raise UnknownNameError("controller", args.controller, controller_names())
+    _controller_names(args.controller)
     rec = FuzzyRecognizer.from_modeset(args.modeset)
     progress = None if args.quiet else _progress_bar("recognition")
     res = recognition_study(rec, args.controller, settle=args.settle, progress=progress,
@@ -381,6 +414,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("scenario", help="a shipped scenario name (see 'mmftc scenarios') or a TOML file")
     r.add_argument("--controller", "-c", default="passive", help="controller name (see 'mmftc controllers')")
     r.add_argument("--out", "-o", required=True, help="output folder")
+    r.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE",
+                   help="a controller parameter (repeatable; see 'mmftc controllers --params NAME')")
     r.add_argument("--no-figure", action="store_true", help="skip the figure")
     r.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_run)
@@ -389,6 +424,8 @@ def build_parser() -> argparse.ArgumentParser:
     pp.add_argument("--out", "-o", required=True, help="output folder")
     pp.add_argument("--controllers", default=None, help="comma separated (default: all of the report)")
     pp.add_argument("--steps", type=int, default=None, help="shorten each test to this many samples")
+    pp.add_argument("--set", action="append", default=[], metavar="[CONTROLLER:]PARAM=VALUE",
+                    help="a controller parameter, for one controller or every one that has it (repeatable)")
     pp.add_argument("--quiet", "-q", action="store_true")
     pp.set_defaults(func=cmd_paper)
 
@@ -414,6 +451,7 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("scenarios", help="list the shipped scenarios")
     s.set_defaults(func=cmd_scenarios)
     c = sub.add_parser("controllers", help="list the controllers")
+    c.add_argument("--params", default=None, metavar="NAME", help="list one controller's parameters")
     c.set_defaults(func=cmd_controllers)
     v = sub.add_parser("vehicle", help="print a vehicle preset's parameters and derived quantities")
     v.add_argument("--preset", default="ddev-midsize")

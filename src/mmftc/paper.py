@@ -15,7 +15,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from mmftc.control.base import make_controller
+from mmftc.control.registry import make_controller
 from mmftc.report.figures import plot_paper
 from mmftc.sim.loop import simulate
 from mmftc.sim.metrics import METRIC_KEYS, compute_metrics, switching_jumps
@@ -36,8 +36,11 @@ PAPER_REPORTS = {
 
 def run_paper(out, controllers: Sequence[str] = CONTROLLERS, tests: Sequence[str] = TESTS,
               steps: int | None = None, figures: bool = True,
-              progress: Callable[[str, int, int], None] | None = None) -> dict:
-    """Run and write everything; ``steps`` shortens every test (for quick checks)."""
+              progress: Callable[[str, int, int], None] | None = None,
+              params: dict[str, dict] | None = None) -> dict:
+    """Run and write everything; ``steps`` shortens every test (for quick checks); ``params``:
+    controller parameters by controller name (``make_controller``'s)."""
+    params = params or {}
     out = Path(out)
     summary: dict = {"tests": {}}
     extra: dict = {"tests": {}}
@@ -52,7 +55,7 @@ def run_paper(out, controllers: Sequence[str] = CONTROLLERS, tests: Sequence[str
         extra["tests"][test] = {}
         first_switch = sc.faults.modes.switch_times[0] if sc.faults.modes else 0.0
         for name in controllers:
-            ctrl = make_controller(name, sc.vehicle, sc.Ts)
+            ctrl = make_controller(name, sc.vehicle, sc.Ts, **params.get(name, {}))
             cb = None
             if progress is not None:
                 label = f"{test} {name} ({n + 1}/{total})"

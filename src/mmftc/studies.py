@@ -9,10 +9,17 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 
-from mmftc.control.base import make_controller
-from mmftc.sim.loop import simulate
+from mmftc.control.registry import make_controller
+from mmftc.params import STATE_NAMES
+from mmftc.recognizer.modeset import features_from
+from mmftc.sim.loop import REF_NAMES, simulate
 from mmftc.sim.metrics import compute_metrics
 from mmftc.sim.scenario import Scenario, parse_scenario
+
+
+def trajectory_features(traj):
+    """The fuzzy recognizer's three features ([dbeta, dalpha_f, kappa_fl]) of every recorded sample."""
+    return features_from(traj.matrix(STATE_NAMES), traj.matrix(REF_NAMES))
 
 
 def mode_hold_scenario(mode: int, speed: float = 20.0, steer_deg: float = 1.5, onset: float = 2.0,
@@ -75,8 +82,6 @@ def recognition_study(recognizer, controller: str = "mpc", modes: Sequence[int] 
     (it does not steer).  Returns the confusion matrix (true mode x argmax lambda) over the
     samples from ``onset + settle`` on, and the share right per mode."""
     import numpy as np
-
-    from mmftc.modeset import trajectory_features
 
     onset = scenario_kw.get("onset", 2.0)
     conf = np.zeros((8, 8), dtype=int)

@@ -45,7 +45,7 @@ def execute_run(run: Run | dict) -> dict:
     """Run one scenario with one controller and return its row; never raises for a failing run."""
     import numpy as np
 
-    from mmftc.control.base import make_controller
+    from mmftc.control.registry import make_controller
     from mmftc.sim.criteria import manoeuvre_criteria
     from mmftc.sim.loop import simulate
     from mmftc.sim.metrics import compute_metrics, switching_jumps

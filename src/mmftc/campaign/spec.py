@@ -189,7 +189,7 @@ class Run:
 
 
 def parse_campaign(data: dict, source: str = "<memory>") -> CampaignSpec:
-    from mmftc.control.base import controller_names
+    from mmftc.control.registry import controller_names
     try:
         spec = CampaignSpec.model_validate(data)
     except ValidationError as e:

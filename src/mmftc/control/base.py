@@ -1,7 +1,8 @@
-"""The one interface every controller has, and the registry of controllers.
+"""The one interface every controller has.
 
-A controller is built from the vehicle it controls and the sampling period,
-``factory(vehicle, Ts)``, and then used as::
+A controller is built from the vehicle it controls, the sampling period and its
+parameters (``mmftc.control.registry.make_controller(name, vehicle, Ts, **params)``),
+and then used as::
 
     controller.reset()
     command = controller.step(observation)
@@ -9,22 +10,23 @@ A controller is built from the vehicle it controls and the sampling period,
 ``reset()`` returns it to its initial state; ``step`` sees only the
 :class:`Observation` (the measured state, the reference, the driver's inputs)
 and returns a :class:`Command`.  Whatever a controller remembers between steps
-lives in one explicit ``state`` value that ``step`` replaces, never mutates, so
-two runs never share anything and a run is repeatable.
+(observer, recognizer memory, filtered weights) lives in one explicit, immutable
+``state`` value that ``step`` replaces, never mutates: ``snapshot()`` returns it and
+``restore(s)`` puts it back, so a controller restored mid-run gives the same commands
+as the original, two runs never share anything and a run is repeatable.  What a
+controller keeps besides (its designs, solver workspaces) are caches: they make a
+step faster, never different.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import IntEnum
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from mmftc.errors import UnknownNameError
-from mmftc.params import Vehicle
 
 
 @dataclass(frozen=True)
@@ -93,52 +95,43 @@ class Command:
 @runtime_checkable
 class Controller(Protocol):
     name: str
+    Ts: float
 
     def reset(self) -> None: ...
 
     def step(self, obs: Observation) -> Command: ...
 
+    @property
+    def state(self) -> Any: ...
 
-ControllerFactory = Callable[[Vehicle, float], Controller]
+    def snapshot(self) -> Any: ...
 
-
-@dataclass(frozen=True)
-class _Entry:
-    factory: ControllerFactory
-    summary: str
+    def restore(self, state: Any) -> None: ...
 
 
-_REGISTRY: dict[str, _Entry] = {}
+class StatefulController:
+    """Base of the shipped controllers: the run state in one immutable value.
 
+    A subclass defines ``initial_state()`` and a ``step`` that reads ``self.state`` and
+    sets the new one with ``self._state = ...`` (never mutating the old)."""
 
-def register_controller(name: str, summary: str):
-    """Decorator: register a controller factory under ``name`` with a one-line summary."""
-    def deco(factory: ControllerFactory) -> ControllerFactory:
-        if name in _REGISTRY:
-            raise ValueError(f"controller {name!r} is registered twice")
-        _REGISTRY[name] = _Entry(factory, summary)
-        return factory
-    return deco
+    name: str = "controller"
+    Ts: float
 
+    def initial_state(self) -> Any:
+        return None
 
-def controller_names() -> list[str]:
-    _load_builtins()
-    return list(_REGISTRY)
+    def reset(self) -> None:
+        self._state = self.initial_state()
 
+    @property
+    def state(self) -> Any:
+        """The whole run state (immutable)."""
+        return self._state
 
-def controller_summaries() -> dict[str, str]:
-    _load_builtins()
-    return {k: e.summary for k, e in _REGISTRY.items()}
+    def snapshot(self) -> Any:
+        """The run state now; ``restore`` it to continue from here."""
+        return self._state
 
-
-def make_controller(name: str, vehicle: Vehicle, Ts: float) -> Controller:
-    """Build a registered controller; an unknown name raises UnknownNameError."""
-    _load_builtins()
-    if name not in _REGISTRY:
-        raise UnknownNameError("controller", name, list(_REGISTRY))
-    return _REGISTRY[name].factory(vehicle, Ts)
-
-
-def _load_builtins() -> None:
-    # importing registers them; kept lazy so base has no import cycle
-    from mmftc.control import baselines, mmftcs  # noqa: F401
+    def restore(self, state: Any) -> None:
+        self._state = state

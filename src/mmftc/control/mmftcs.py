@@ -9,52 +9,71 @@ all eight is exact; nothing is skipped.
 Two recognizers can sit in it (``recognizer=``): ``"fuzzy"``, the paper's (the three
 tracking-error features and the Mamdani system of the measured mode set), and
 ``"residual"``, matching what the actuators deliver (``recognizer/residual.py``).
+The recognizer's memory and the filtered weights are part of the controller's state.
 """
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
-from mmftc.control.base import Observation, register_controller
-from mmftc.control.baselines import _BankController
-from mmftc.control.bank import BankConfig
-from mmftc.modeset import MODES
+from mmftc.control.bank_controller import BANK_PARAMS, BankController
+from mmftc.control.registry import Param
+from mmftc.faults import MODES
 from mmftc.params import Vehicle
+from mmftc.recognizer.recognizer import Recognizer, Residual, make_recognizer
+from mmftc.recognizer.residual import ResidualConfig
+
+_RES = ResidualConfig()
+RESIDUAL_PARAMS: tuple[Param, ...] = (
+    Param("residual_steer_scale", _RES.steer_scale, "residual recognizer: one standard deviation of a steer residual, rad",
+          float, 0.0, lo_open=True),
+    Param("residual_torque_scale", _RES.torque_scale, "residual recognizer: the same for a motor, N·m", float, 0.0,
+          lo_open=True),
+    Param("residual_smoothing", _RES.smoothing, "residual recognizer: misfit filter gain", float, 0.0, 1.0, lo_open=True),
+    Param("fault_prior", _RES.fault_prior, "residual recognizer: prior of a faulty hypothesis against the normal one",
+          float, 0.0, 1.0, lo_open=True),
+)
+_RES_NAMES = {"residual_steer_scale": "steer_scale", "residual_torque_scale": "torque_scale",
+              "residual_smoothing": "smoothing", "fault_prior": "fault_prior"}
 
 
-def make_recognizer(kind: str):
-    if kind == "fuzzy":
-        from mmftc.recognizer.recognizer import FuzzyRecognizer
-        return FuzzyRecognizer()
-    if kind == "residual":
-        from mmftc.recognizer.residual import ResidualRecognizer
-        return ResidualRecognizer()
-    raise ValueError(f"recognizer = {kind!r} is not allowed: must be 'fuzzy' or 'residual'")
+def _recognizer(recognizer, params: dict) -> Recognizer:
+    """The recognizer (by name, or given), taking the residual recognizer's settings out of params."""
+    res = {_RES_NAMES[k]: params.pop(k) for k in list(params) if k in _RES_NAMES}
+    if not isinstance(recognizer, str):
+        return recognizer
+    return make_recognizer(recognizer, **(res if recognizer == "residual" else {}))
 
 
-class _Recognising(_BankController):
+def lambda_info(lam) -> dict:
+    return {f"lambda_{m}": float(v) for m, v in zip(MODES, lam)}
+
+
+class _Recognising(BankController):
     """A bank controller that runs a recognizer every sample (after the observer update)."""
 
-    def __init__(self, vehicle: Vehicle, Ts: float, recognizer: str = "residual",
-                 config: BankConfig | None = None):
-        self.recognizer = make_recognizer(recognizer) if isinstance(recognizer, str) else recognizer
-        self._lam = np.full(len(MODES), 1.0 / len(MODES))
-        super().__init__(vehicle, Ts, config)
+    PARAMS = BANK_PARAMS + RESIDUAL_PARAMS
 
-    def reset(self) -> None:
-        super().reset()
-        self.recognizer.reset()
+    @classmethod
+    def params_for(cls, fixed) -> tuple[Param, ...]:
+        """The residual recognizer's settings only where it is the recognizer."""
+        if fixed.get("recognizer", "residual") == "residual":
+            return cls.PARAMS
+        return tuple(p for p in cls.PARAMS if p.name not in _RES_NAMES)
 
-    def observe(self, obs: Observation, ost) -> None:
-        residual = None if ost is None else (ost.delta_raw, np.asarray(obs.u_prev, dtype=float))
-        if hasattr(self.recognizer, "degrees"):
-            rec = self.recognizer.recognize(obs, residual)
-        else:
-            rec = self.recognizer.recognize(obs)
-        self._lam = rec.lambdas
+    def __init__(self, vehicle: Vehicle, Ts: float, recognizer: str | Recognizer = "residual", **params):
+        self.recognizer = _recognizer(recognizer, params)
+        super().__init__(vehicle, Ts, **params)
 
-    def lambda_info(self) -> dict:
-        return {f"lambda_{m}": float(v) for m, v in zip(MODES, self._lam)}
+    def initial_state(self):
+        return replace(super().initial_state(), recognizer=self.recognizer.initial_state())
+
+    def recognise(self, state, obs, ost):
+        residual = None if ost is None else Residual(ost.delta_raw, np.asarray(obs.u_prev, dtype=float))
+        rec, memory = self.recognizer.recognize(state.recognizer, obs, residual)
+        return replace(state, recognizer=memory), rec.lambdas
 
 
 class MMFTCSController(_Recognising):
@@ -64,36 +83,33 @@ class MMFTCSController(_Recognising):
     jumping (a = 1: no filter)."""
 
     name = "mmftcs"
+    PARAMS = (Param("weight_filter", 0.6, "first-order filter gain a of the blend weights (1: no filter)",
+                    float, 0.0, 1.0, lo_open=True),) + _Recognising.PARAMS
 
-    def __init__(self, vehicle: Vehicle, Ts: float, recognizer: str = "residual",
-                 config: BankConfig | None = None, weight_filter: float = 0.6):
+    def __init__(self, vehicle: Vehicle, Ts: float, recognizer: str | Recognizer = "residual",
+                 weight_filter: float = 0.6, **params):
         if not (0.0 < weight_filter <= 1.0):
             raise ValueError(f"weight_filter = {weight_filter!r} is not allowed: must be in (0, 1]")
         self.weight_filter = weight_filter
-        super().__init__(vehicle, Ts, recognizer, config)
+        super().__init__(vehicle, Ts, recognizer, **params)
 
-    def reset(self) -> None:
-        super().reset()
-        self._lam_f = None
+    def recognise(self, state, obs, ost):
+        state, raw = super().recognise(state, obs, ost)
+        prev = state.weights
+        lam = raw if prev is None else (1.0 - self.weight_filter) * prev + self.weight_filter * raw
+        return replace(state, weights=lam), lam
 
-    def observe(self, obs: Observation, ost) -> None:
-        super().observe(obs, ost)
-        raw = self._lam
-        self._lam = raw if self._lam_f is None else (1.0 - self.weight_filter) * self._lam_f + self.weight_filter * raw
-        self._lam_f = self._lam
-
-    def select(self, obs):
+    def select(self, obs, lam):
         return list(MODES)
 
-    def combine(self, obs, results):
-        lam = self._lam
+    def combine(self, obs, results, lam):
         u = np.zeros(6)
         for m, w in zip(MODES, lam):
             u += w * results[m].u
         umax = np.asarray(self.vehicle.limits.u_max)
         u = np.clip(u, -umax, umax)
         status = max(r.status for r in results.values())
-        info = self.lambda_info()
+        info = lambda_info(lam)
         info.update({"mode_used": float(MODES[int(np.argmax(lam))]),
                      "slack": float(sum(w * results[m].slack for m, w in zip(MODES, lam)))})
         return u, status, info
@@ -104,27 +120,10 @@ class RecognisingHardSwitch(_Recognising):
 
     name = "hard-switch"
 
-    def select(self, obs):
-        return [int(MODES[int(np.argmax(self._lam))])]
+    def select(self, obs, lam):
+        return [int(MODES[int(np.argmax(lam))])]
 
-    def combine(self, obs, results):
-        u, status, info = super().combine(obs, results)
-        info.update(self.lambda_info())
+    def combine(self, obs, results, lam):
+        u, status, info = super().combine(obs, results, lam)
+        info.update(lambda_info(lam))
         return u, status, info
-
-
-@register_controller("mmftcs", "the MMFTCS: eight LQR-MPCs blended by the weights of the residual recognizer (eq. 23)")
-def _mmftcs(vehicle: Vehicle, Ts: float) -> MMFTCSController:
-    return MMFTCSController(vehicle, Ts, "residual")
-
-
-@register_controller("mmftcs-fuzzy", "the MMFTCS with the paper's fuzzy recognizer on the tracking-error features")
-def _mmftcs_fuzzy(vehicle: Vehicle, Ts: float) -> MMFTCSController:
-    c = MMFTCSController(vehicle, Ts, "fuzzy")
-    c.name = "mmftcs-fuzzy"
-    return c
-
-
-@register_controller("hard-switch", "the bank with the residual recognizer's most likely mode, switched hard (no blend)")
-def _hard_switch(vehicle: Vehicle, Ts: float) -> RecognisingHardSwitch:
-    return RecognisingHardSwitch(vehicle, Ts, "residual")

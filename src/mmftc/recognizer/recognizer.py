@@ -1,23 +1,38 @@
-"""Operating status recognizers: features -> weights lambda_t of the eight typical modes (eq. 10).
+"""Operating status recognizers: what the controller sees -> weights lambda_t of the eight typical
+modes (eq. 10).
 
-Every recognizer has one interface::
+Every recognizer has one interface, and keeps no run state of its own: its memory is a value
+it is given and returns, which the controller holds in its own state::
 
-    recognizer.reset()
-    rec = recognizer.recognize(obs)      # rec.lambdas: 8 weights, sum 1, each in [0, 1]
+    s = recognizer.initial_state()
+    rec, s = recognizer.recognize(s, obs, residual)   # rec.lambdas: 8 weights, sum 1, each in [0, 1]
 
-so another recognizer (one based on model residuals, say) can take the fuzzy one's place
-in the MMFTCS without touching the rest.
+``obs`` is the controller's :class:`~mmftc.control.base.Observation`; ``residual`` is what the
+stuck-fault observer read at this sample (:class:`Residual`), or None where the controller runs
+no observer.  A recognizer uses what it needs of the two, so another recognizer can take the
+fuzzy one's place in the MMFTCS without touching the rest.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from mmftc.modeset import MODES, features_from, load_modeset, modeset_fis
+from mmftc.faults import MODES
 from mmftc.recognizer.fuzzy import FIS
+from mmftc.recognizer.modeset import features_from, load_modeset, modeset_fis
+
+
+@dataclass(frozen=True)
+class Residual:
+    """What the actuators delivered against what they were asked for, at one sample."""
+
+    delta_raw: np.ndarray
+    """The observer's unfiltered offset estimate per actuator, u_delivered - u_d (eq. 21)."""
+    u_cmd: np.ndarray
+    """The command u_d those deliveries answer to (the controller's previous command)."""
 
 
 @dataclass(frozen=True)
@@ -38,9 +53,14 @@ class Recognition:
 class Recognizer(Protocol):
     name: str
 
-    def reset(self) -> None: ...
+    def initial_state(self) -> Any: ...
 
-    def recognize(self, obs) -> Recognition: ...
+    def recognize(self, state: Any, obs, residual: Residual | None) -> tuple[Recognition, Any]: ...
+
+
+def uniform_weights() -> np.ndarray:
+    """Every typical mode equally likely (what a recognizer gives when it has nothing to go on)."""
+    return np.full(len(MODES), 1.0 / len(MODES))
 
 
 def normalise(theta) -> np.ndarray:
@@ -52,7 +72,9 @@ def normalise(theta) -> np.ndarray:
 
 
 class FuzzyRecognizer:
-    """The paper's recognizer: [dbeta, dalpha_f, kappa_fl] -> Mamdani FIS -> theta_1..8 -> lambda."""
+    """The paper's recognizer: [dbeta, dalpha_f, kappa_fl] -> Mamdani FIS -> theta_1..8 -> lambda.
+
+    It has no memory: its state is None."""
 
     name = "fuzzy"
 
@@ -65,18 +87,29 @@ class FuzzyRecognizer:
     def from_modeset(cls, path=None) -> "FuzzyRecognizer":
         return cls(modeset_fis(load_modeset(path)))
 
-    def reset(self) -> None:
-        """The fuzzy recognizer has no memory."""
+    def initial_state(self) -> None:
+        return None
 
     def weights(self, features) -> np.ndarray:
         """lambda (batch, 8) for features (batch, 3); raises ValueError for non-finite features."""
         res = self.fis.evaluate(np.atleast_2d(features))
         return normalise(res.outputs)
 
-    def recognize(self, obs) -> Recognition:
+    def recognize(self, state, obs, residual: Residual | None = None) -> tuple[Recognition, None]:
         f = features_from(obs.x, obs.ref)
         res = self.fis.evaluate(f)
         lam = normalise(res.outputs)
         return Recognition(lambdas=lam, features=f,
                            info={"rules_fired": float((res.firing > 0).sum()),
-                                 "no_rule_fired": float(not res.fired.all())})
+                                 "no_rule_fired": float(not res.fired.all())}), None
+
+
+def make_recognizer(kind: str, **settings) -> Recognizer:
+    """A recognizer by name: ``"fuzzy"`` (the paper's) or ``"residual"`` (``residual.py``, its
+    ``ResidualConfig`` fields as ``settings``)."""
+    if kind == "fuzzy" and not settings:
+        return FuzzyRecognizer()
+    if kind == "residual":
+        from mmftc.recognizer.residual import ResidualConfig, ResidualRecognizer
+        return ResidualRecognizer(ResidualConfig(**settings))
+    raise ValueError(f"recognizer = {kind!r} is not allowed: must be 'fuzzy' or 'residual'")

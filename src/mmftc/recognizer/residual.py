@@ -28,9 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mmftc.faults import MOTOR_LOE_SIGMA, MOTOR_STUCK_DELTA, STEER_LOE_SIGMA, STEER_STUCK_DELTA
-from mmftc.modeset import MODES
-from mmftc.recognizer.recognizer import Recognition, normalise
+from mmftc.faults import MODES, MOTOR_LOE_SIGMA, MOTOR_STUCK_DELTA, STEER_LOE_SIGMA, STEER_STUCK_DELTA
+from mmftc.recognizer.recognizer import Recognition, Residual, normalise, uniform_weights
 
 # hypothesis index per group: 0 normal, 1 loss of effectiveness, 2 stuck
 _MODE_HYP = {1: (0, 1), 2: (1, 0), 3: (1, 1), 4: (0, 2), 5: (2, None), 6: (1, 2), 7: (2, 2), 8: (0, 0)}
@@ -60,17 +59,18 @@ class ResidualConfig:
 
 
 class ResidualRecognizer:
+    """Its state is the smoothed misfits of the three hypotheses, per group (steering, motors)."""
+
     name = "residual"
 
     def __init__(self, config: ResidualConfig | None = None):
         self.config = config or ResidualConfig()
-        self.reset()
 
-    def reset(self) -> None:
-        self.state = (np.zeros(3), np.zeros(3))   # smoothed misfits: steering, motors
+    def initial_state(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        return ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
 
-    def degrees(self, residual, u_cmd):
-        """Matching degrees of the three hypotheses of each group (and the new smoothed misfits).
+    def degrees(self, state, residual, u_cmd):
+        """Matching degrees of the three hypotheses of each group, and the new smoothed misfits.
 
         Plain float arithmetic: six numbers a sample, where numpy's per-call overhead would be
         most of the cost."""
@@ -82,24 +82,23 @@ class ResidualRecognizer:
         b = cfg.smoothing
         prior = (1.0, cfg.fault_prior, cfg.fault_prior)
         new, deg = [], []
-        for (i0, i1, sig, dl, sc), E in zip(groups, self.state):
+        for (i0, i1, sig, dl, sc), E in zip(groups, state):
             e = [0.0, 0.0, 0.0]
             for i in range(i0, i1):
                 e[0] += (r[i] / sc) ** 2
                 e[1] += ((r[i] - (sig - 1.0) * u[i]) / sc) ** 2
                 e[2] += ((r[i] - dl) / sc) ** 2
-            En = [(1.0 - b) * float(E[h]) + b * e[h] for h in range(3)]
+            En = tuple((1.0 - b) * E[h] + b * e[h] for h in range(3))
             lo = min(En)
-            new.append(np.array(En))
-            deg.append(np.array([prior[h] * math.exp(-0.5 * (En[h] - lo)) for h in range(3)]))
+            new.append(En)
+            deg.append([prior[h] * math.exp(-0.5 * (En[h] - lo)) for h in range(3)])
         return deg, tuple(new)
 
-    def recognize(self, obs, residual=None) -> Recognition:
+    def recognize(self, state, obs, residual: Residual | None) -> tuple[Recognition, tuple]:
         if residual is None:
-            lam = np.full(len(MODES), 1.0 / len(MODES))
-            return Recognition(lambdas=lam, features=np.zeros(0), info={"residual": 0.0})
-        r, u = residual
-        (ds, dm), self.state = self.degrees(r, u)
+            return Recognition(lambdas=uniform_weights(), features=np.zeros(0), info={"residual": 0.0}), state
+        (ds, dm), state = self.degrees(state, residual.delta_raw, residual.u_cmd)
         theta = np.array([ds[s] * (max(dm[0], dm[1]) if m is None else dm[m])
                           for s, m in (_MODE_HYP[t] for t in MODES)])
-        return Recognition(lambdas=normalise(theta), features=np.concatenate([r, u]), info={"residual": 1.0})
+        return Recognition(lambdas=normalise(theta), features=np.concatenate([residual.delta_raw, residual.u_cmd]),
+                           info={"residual": 1.0}), state

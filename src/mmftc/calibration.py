@@ -1,4 +1,4 @@
-"""The typical operating mode set (Section 3.1.1, Steps 1-3), measured on this vehicle.
+"""The offline calibration of the typical operating mode set (Section 3.1.1, Steps 1-3), on this vehicle.
 
 Step 1: the eight typical modes (Table 2, ``mmftc.faults.TYPICAL_MODES``).
 Step 2: each mode is simulated on a calibration manoeuvre -- a left turn, the
@@ -28,27 +28,30 @@ and the rule table derived from them:
 
 The result is a JSON file (numbers rounded to 6 significant digits, so it is
 the same file on every machine) and the MATLAB .fis of the recognizer.
+
+It simulates the closed loop, so it sits at the top of the package, beside the studies;
+the recognizer reads its output through :mod:`mmftc.recognizer.modeset` and imports
+nothing of this module.
 """
 
 from __future__ import annotations
 
 import itertools
-import json
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
-from mmftc.recognizer.fuzzy import FIS, MF, Rule, Variable
+from mmftc.control.registry import make_controller
+from mmftc.faults import MODES
+from mmftc.recognizer.fuzzy import Variable
+from mmftc.recognizer.modeset import (FEATURES, FORMAT_VERSION, LEVELS, OUTPUT_LEVELS, modeset_fis,
+                                      modeset_json, sig6, variable)
+from mmftc.sim.loop import simulate
+from mmftc.sim.trajectory import atomic_write_text
+from mmftc.studies import mode_hold_scenario, trajectory_features
 
-FEATURES = ("dbeta", "dalpha_f", "kappa_fl")
-LEVELS = {"dbeta": ("S", "M", "B"), "dalpha_f": ("VS", "S", "M", "B", "VB"), "kappa_fl": ("M", "B")}
-OUTPUT_LEVELS = ("VS", "MS", "S", "M", "B", "MB", "VB", "SB")
-MODES = tuple(range(1, 9))
 DECAY = 0.3
-OUTPUT_POINTS = 141   # step 1/140: the output triangles' breakpoints (multiples of 1/7) fall on the grid
-FORMAT_VERSION = 1
 
 
 @dataclass(frozen=True)
@@ -62,35 +65,14 @@ class Calibration:
     surface: str = "dry"
 
 
-def features_from(x, ref):
-    """[dbeta, dalpha_f, kappa_fl] from states x (..., 8) and references (..., 8)."""
-    x = np.asarray(x, dtype=float)
-    ref = np.asarray(ref, dtype=float)
-    return np.stack([np.abs(x[..., 0] - ref[..., 0]), np.abs(x[..., 2] - ref[..., 2]), x[..., 4]], axis=-1)
-
-
-def trajectory_features(traj):
-    from mmftc.params import STATE_NAMES
-    from mmftc.sim.loop import REF_NAMES
-    return features_from(traj.matrix(STATE_NAMES), traj.matrix(REF_NAMES))
-
-
-def _sig(v: float) -> float:
-    return float(f"{v:.6g}")
-
-
 def measure_intervals(cal: Calibration, progress=None) -> dict[int, dict[str, list[float]]]:
-    from mmftc.control.base import make_controller
-    from mmftc.sim.loop import simulate
-    from mmftc.studies import mode_hold_scenario
-
     out = {}
     for n, mode in enumerate(MODES):
         sc = mode_hold_scenario(mode, speed=cal.speed, steer_deg=cal.steer_deg, onset=cal.onset,
                                 duration=cal.duration, surface=cal.surface)
         traj = simulate(sc, make_controller(cal.controller, sc.vehicle, sc.Ts))
         f = trajectory_features(traj)[traj["t"] >= cal.onset + cal.settle - 1e-9]
-        out[mode] = {name: [_sig(f[:, i].min()), _sig(f[:, i].max())] for i, name in enumerate(FEATURES)}
+        out[mode] = {name: [sig6(f[:, i].min()), sig6(f[:, i].max())] for i, name in enumerate(FEATURES)}
         if progress:
             progress(n + 1, len(MODES))
     return out
@@ -154,8 +136,8 @@ def derive_membership(intervals: dict[int, dict[str, list[float]]]):
         hi = np.array([intervals[m][feat][1] for m in MODES])
         g_modes = chosen[feat]
         span = float(hi.max() - min(lo.min(), 0.0))
-        u_lo = _sig(min(0.0, float(lo.min()) - 0.1 * span))
-        u_hi = _sig(float(hi.max()) + 0.5 * span)
+        u_lo = sig6(min(0.0, float(lo.min()) - 0.1 * span))
+        u_hi = sig6(float(hi.max()) + 0.5 * span)
         min_w = 1e-3 * (u_hi - u_lo)
         trans = []
         for a, b in zip(g_modes, g_modes[1:]):
@@ -175,15 +157,10 @@ def derive_membership(intervals: dict[int, dict[str, list[float]]]):
         for g, name in enumerate(levels[:len(g_modes)]):
             a, b = (u_lo, u_lo) if g == 0 else trans[g - 1]
             c, d = (u_hi, u_hi) if g == len(g_modes) - 1 else trans[g]
-            terms[name] = ["trapmf", [_sig(a), _sig(b), _sig(c), _sig(d)]]
+            terms[name] = ["trapmf", [sig6(a), sig6(b), sig6(c), sig6(d)]]
         membership[feat] = {"range": [u_lo, u_hi], "terms": terms}
         groups[feat] = {name: g for name, g in zip(levels, g_modes)}
     return membership, groups
-
-
-def _variable(name: str, spec: dict) -> Variable:
-    return Variable(name, tuple(spec["range"]),
-                    tuple((t, MF(kind, tuple(p))) for t, (kind, p) in spec["terms"].items()))
 
 
 def _coverage(var: Variable, lo: float, hi: float) -> np.ndarray:
@@ -194,7 +171,7 @@ def _coverage(var: Variable, lo: float, hi: float) -> np.ndarray:
 
 
 def derive_rules(intervals, membership) -> list[list]:
-    vars_ = {f: _variable(f, membership[f]) for f in FEATURES}
+    vars_ = {f: variable(f, membership[f]) for f in FEATURES}
     score = {}
     for f in FEATURES:
         n_l = len(vars_[f].terms)
@@ -230,45 +207,9 @@ def build_modeset(cal: Calibration | None = None, progress=None) -> dict:
     }
 
 
-def modeset_fis(ms: dict) -> FIS:
-    """The recognizer's Mamdani system from a mode set."""
-    inputs = tuple(_variable(f, ms["membership"][f]) for f in ms["features"])
-    n_out = len(ms["output_levels"])
-    step = 1.0 / (n_out - 1)
-    out_terms = tuple((name, MF("trimf", (_sig((i - 1) * step), _sig(i * step), _sig((i + 1) * step))))
-                      for i, name in enumerate(ms["output_levels"]))
-    outputs = tuple(Variable(f"theta{m}", (0.0, 1.0), out_terms) for m in MODES)
-    rules = tuple(Rule((i, j, k), tuple(levels)) for i, j, k, levels in ms["rules"])
-    return FIS("mmftc_recognizer", inputs, outputs, rules, num_points=OUTPUT_POINTS)
-
-
-def modeset_json(ms: dict) -> str:
-    return json.dumps(ms, indent=1, sort_keys=False) + "\n"
-
-
 def write_modeset(ms: dict, path) -> tuple[Path, Path]:
-    from mmftc.sim.trajectory import atomic_write_text
     path = Path(path)
     atomic_write_text(path, modeset_json(ms))
     fis_path = path.with_suffix(".fis")
     modeset_fis(ms).save(fis_path)
     return path, fis_path
-
-
-def load_modeset(path=None) -> dict:
-    """A mode set file (default: the shipped one)."""
-    if path is None:
-        return json.loads((resources.files("mmftc") / "data" / "modeset.json").read_text())
-    try:
-        ms = json.loads(Path(path).read_text())
-    except OSError as e:
-        from mmftc.errors import UserInputError
-        raise UserInputError(f"cannot read mode set {path}: {e.strerror}") from None
-    except json.JSONDecodeError as e:
-        from mmftc.errors import UserInputError
-        raise UserInputError(f"{path}: not a mode set (invalid JSON: {e})") from None
-    for key in ("features", "membership", "rules", "output_levels"):
-        if key not in ms:
-            from mmftc.errors import UserInputError
-            raise UserInputError(f"{path}: not a mode set (no {key!r})")
-    return ms

@@ -1,0 +1,136 @@
+"""The base of every controller built on the fault-tolerant controller set (``bank.py``).
+
+One step, in order::
+
+    observation -> bank.prepare (linearise once)  -> observer.update (eqs. 19-21)
+                -> recognise (hook: lambda, and the recognizer's new memory)
+                -> bank.solve (the QPs of the modes ``select`` names)
+                -> combine (hook: the command from the modes' commands and lambda)
+                -> observer.record (this sample, for the next update)
+
+The run state is one immutable :class:`BankControllerState`: the observer's state, the
+recognizer's memory and the filtered weights.  lambda flows as a value from ``recognise``
+to ``select`` and ``combine``.  The bank's designs and solver workspaces are caches.
+
+The bank's settings are parameters of every such controller (:data:`BANK_PARAMS`, their
+defaults those of :class:`MPCConfig`, :class:`ObserverConfig` and :class:`BankConfig`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from mmftc.control.bank import BankConfig, ControllerBank
+from mmftc.control.base import Command, Observation, StatefulController, Status
+from mmftc.control.lqr_mpc import MPCConfig
+from mmftc.control.observer import ObserverConfig, ObserverState
+from mmftc.control.registry import Param
+from mmftc.params import ACTUATORS, Vehicle
+
+_MPC, _OBS, _BANK = MPCConfig(), ObserverConfig(), BankConfig()
+
+BANK_PARAMS: tuple[Param, ...] = (
+    Param("horizon", _MPC.horizon, "prediction horizon rho = xi, samples", int, 1, 100),
+    Param("Q", float(_MPC.Q), "state tracking weight (scaled states, times I8)", float, 0.0),
+    Param("R", float(_MPC.R), "output tracking weight (scaled outputs, times I8)", float, 0.0),
+    Param("F", float(_MPC.F), "input weight (scaled inputs, times I6)", float, 0.0, lo_open=True),
+    Param("soft_constraints", _MPC.soft_constraints, "keep predicted |kappa|, |alpha| in the stable ranges (soft)", bool),
+    Param("slack_quadratic", _MPC.slack_quadratic, "quadratic weight of the soft-limit slack", float, 0.0, lo_open=True),
+    Param("slack_linear", _MPC.slack_linear, "linear weight of the soft-limit slack", float, 0.0, lo_open=True),
+    Param("speed_step", _MPC.speed_step, "speed grid of the Riccati schedule, m/s", float, 0.0, 10.0, lo_open=True),
+    Param("observer_horizon", _OBS.horizon, "samples in the stuck-fault observer's window", int, 1, 50),
+    Param("observer_filter_gain", _OBS.filter_gain, "first-order filter gain of the offset estimate", float, 0.0, 1.0,
+          lo_open=True),
+    Param("observer_S", _OBS.S, "observer output weight (scaled)", float, 0.0, lo_open=True),
+    Param("loads_from_imu", _BANK.loads_from_imu, "linearise the tyres at the loads the measured accelerations imply",
+          bool),
+    Param("stiffness", _BANK.stiffness, "tyre linearisation: secant F(x)/x or slope at the origin", str,
+          choices=("secant", "origin")),
+)
+
+
+def bank_config(horizon=_MPC.horizon, Q=_MPC.Q, R=_MPC.R, F=_MPC.F, soft_constraints=_MPC.soft_constraints,
+                slack_quadratic=_MPC.slack_quadratic, slack_linear=_MPC.slack_linear, speed_step=_MPC.speed_step,
+                observer_horizon=_OBS.horizon, observer_filter_gain=_OBS.filter_gain, observer_S=_OBS.S,
+                loads_from_imu=_BANK.loads_from_imu, stiffness=_BANK.stiffness) -> BankConfig:
+    """The :class:`BankConfig` of the bank parameters (:data:`BANK_PARAMS`)."""
+    mpc = replace(_MPC, horizon=horizon, Q=Q, R=R, F=F, soft_constraints=soft_constraints,
+                  slack_quadratic=slack_quadratic, slack_linear=slack_linear, speed_step=speed_step)
+    obs = replace(_OBS, horizon=observer_horizon, filter_gain=observer_filter_gain, S=observer_S)
+    return replace(_BANK, mpc=mpc, observer=obs, loads_from_imu=loads_from_imu, stiffness=stiffness)
+
+
+_BANK_NAMES = frozenset(p.name for p in BANK_PARAMS)
+
+
+@dataclass(frozen=True)
+class BankControllerState:
+    observer: ObserverState | None
+    """The stuck-fault observer's state (None where the controller runs no observer)."""
+    recognizer: Any = None
+    """The recognizer's memory (None where there is no recognizer, or it has none)."""
+    weights: np.ndarray | None = None
+    """The filtered mode weights lambda (None before the first sample, or without a blend)."""
+
+
+class BankController(StatefulController):
+    """Shared step of the controllers that use the bank (see the module docstring)."""
+
+    PARAMS = BANK_PARAMS
+    uses_observer = True
+
+    def __init__(self, vehicle: Vehicle, Ts: float, *, name: str | None = None, config: BankConfig | None = None,
+                 modes=None, **params):
+        bank_params = {k: v for k, v in params.items() if k in _BANK_NAMES}
+        unknown = set(params) - _BANK_NAMES
+        if unknown:
+            raise TypeError(f"{type(self).__name__} got unknown parameters {sorted(unknown)}")
+        if config is not None and bank_params:
+            raise TypeError("give either config or bank parameters, not both")
+        self.vehicle = vehicle
+        self.Ts = Ts
+        if name is not None:
+            self.name = name
+        self.bank = ControllerBank(vehicle, Ts, config if config is not None else bank_config(**bank_params), modes)
+        self.reset()
+
+    def initial_state(self) -> BankControllerState:
+        return BankControllerState(observer=self.bank.observer.initial_state() if self.uses_observer else None)
+
+    def reset(self) -> None:
+        self.bank.reset()
+        super().reset()
+
+    def recognise(self, state: BankControllerState, obs: Observation, ost: ObserverState | None):
+        """Hook run after the observer update and before the QPs: the new state and lambda
+        (None: no recognizer)."""
+        return state, None
+
+    def select(self, obs: Observation, lam) -> list[int]:
+        raise NotImplementedError
+
+    def combine(self, obs: Observation, results, lam) -> tuple[np.ndarray, int, dict]:
+        """Default: the one selected controller's command."""
+        (mode, r), = results.items()
+        return r.u, r.status, {"mode_used": float(mode), "slack": r.slack, "qp_iterations": float(r.iterations)}
+
+    def step(self, obs: Observation) -> Command:
+        if not obs.valid:
+            return Command(u=np.asarray(obs.u_prev, dtype=float).copy(), status=Status.INVALID_INPUT)
+        ctx = self.bank.prepare(obs)
+        state = self._state
+        ost = state.observer
+        if ost is not None:
+            ost = self.bank.observer.update(ost, obs.x)
+        dhat = ost.delta_hat if ost is not None else np.zeros(6)
+        state, lam = self.recognise(state, obs, ost)
+        results = self.bank.solve(ctx, self.select(obs, lam), dhat)
+        u, status, info = self.combine(obs, results, lam)
+        if ost is not None:
+            ost = self.bank.observer.record(ost, ctx.xi0, ctx.model, u)
+            info.update({f"dhat_{a}": float(d) for a, d in zip(ACTUATORS, dhat)})
+        self._state = replace(state, observer=ost)
+        return Command(u=u, status=status, info=info)
