@@ -42,13 +42,13 @@ from pathlib import Path
 
 import numpy as np
 
+from mmftc.atomic import atomic_write_text
 from mmftc.control.registry import make_controller
 from mmftc.faults import MODES
 from mmftc.recognizer.fuzzy import Variable
 from mmftc.recognizer.modeset import (FEATURES, FORMAT_VERSION, LEVELS, OUTPUT_LEVELS, modeset_fis,
                                       modeset_json, sig6, variable)
 from mmftc.sim.loop import simulate
-from mmftc.sim.trajectory import atomic_write_text
 from mmftc.studies import mode_hold_scenario, trajectory_features
 
 DECAY = 0.3

@@ -22,7 +22,8 @@ from mmftc.control.bank_controller import BANK_PARAMS, BankController
 from mmftc.control.registry import Param
 from mmftc.faults import MODES
 from mmftc.params import Vehicle
-from mmftc.recognizer.recognizer import Recognizer, Residual, make_recognizer
+from mmftc.recognizer import make_recognizer
+from mmftc.recognizer.recognizer import Recognizer, Residual
 from mmftc.recognizer.residual import ResidualConfig
 
 _RES = ResidualConfig()

@@ -369,7 +369,7 @@ class FIS:
                    rules=tuple(rules), **methods, **kw)
 
     def save(self, path) -> None:
-        from mmftc.sim.trajectory import atomic_write_text
+        from mmftc.atomic import atomic_write_text
         atomic_write_text(path, self.to_fis())
 
     @classmethod

@@ -102,14 +102,3 @@ class FuzzyRecognizer:
         return Recognition(lambdas=lam, features=f,
                            info={"rules_fired": float((res.firing > 0).sum()),
                                  "no_rule_fired": float(not res.fired.all())}), None
-
-
-def make_recognizer(kind: str, **settings) -> Recognizer:
-    """A recognizer by name: ``"fuzzy"`` (the paper's) or ``"residual"`` (``residual.py``, its
-    ``ResidualConfig`` fields as ``settings``)."""
-    if kind == "fuzzy" and not settings:
-        return FuzzyRecognizer()
-    if kind == "residual":
-        from mmftc.recognizer.residual import ResidualConfig, ResidualRecognizer
-        return ResidualRecognizer(ResidualConfig(**settings))
-    raise ValueError(f"recognizer = {kind!r} is not allowed: must be 'fuzzy' or 'residual'")

@@ -11,11 +11,12 @@ import csv
 import io
 import json
 import os
-import tempfile
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 
 import numpy as np
+
+from mmftc.atomic import atomic_write_json, atomic_write_text, json_default  # noqa: F401 (re-exported)
 
 _MAGIC = "# mmftc-trajectory 1 "
 
@@ -73,7 +74,7 @@ class Trajectory:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         buf = io.StringIO()
-        buf.write(_MAGIC + json.dumps(self.meta, sort_keys=True, default=_json_default) + "\n")
+        buf.write(_MAGIC + json.dumps(self.meta, sort_keys=True, default=json_default) + "\n")
         w = csv.writer(buf, lineterminator="\n")
         w.writerow(self.names)
         data = self.matrix(self.names) if self.columns else np.zeros((0, 0))
@@ -94,53 +95,3 @@ class Trajectory:
             rows = [[float(v) for v in r] for r in reader if r]
         data = np.array(rows, dtype=float).reshape(len(rows), len(names))
         return cls({n: data[:, i] for i, n in enumerate(names)}, meta)
-
-
-def _json_default(o):
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(f"{type(o).__name__} is not JSON serialisable")
-
-
-def atomic_write_text(path: str | os.PathLike, text: str) -> None:
-    """Write ``text`` to ``path`` so that readers see the old file or the new one, never half."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        os.chmod(tmp, 0o666 & ~_umask())            # mkstemp makes 0600; a result file is the user's usual
-        with os.fdopen(fd, "w", newline="") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def _finite_or_none(o):
-    """NaN and infinities are not JSON: write them as null."""
-    if isinstance(o, float) and not np.isfinite(o):
-        return None
-    if isinstance(o, dict):
-        return {k: _finite_or_none(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_finite_or_none(v) for v in o]
-    return o
-
-
-def atomic_write_json(path: str | os.PathLike, obj) -> None:
-    text = json.dumps(_finite_or_none(obj), indent=2, sort_keys=False, default=_json_default, allow_nan=False)
-    atomic_write_text(path, text + "\n")
