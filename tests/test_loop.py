@@ -145,3 +145,12 @@ def test_split_mu_yaws_the_car_towards_the_low_friction_side_under_drive():
     assert np.all(traj["mu_right"][~on] == 1.0)
     assert traj["gamma"][-1] < -1e-3
     assert traj["kappa_fr"][-1] > traj["kappa_fl"][-1]
+
+
+def test_a_controller_built_for_another_sampling_time_is_refused():
+    from mmftc.errors import UserInputError
+    sc = parse_scenario({"name": "ts", "steps": 3, "Ts": 0.05})
+    with pytest.raises(UserInputError, match=r"Ts = 0\.1 s.*Ts = 0\.05 s"):
+        simulate(sc, PassiveController(sc.vehicle, 0.1))
+    simulate(sc, PassiveController(sc.vehicle, 0.05 * (1 + 1e-14)))   # the same Ts, rounding aside
+    assert len(simulate(sc, _Broken())) == 3                           # no Ts attribute: not checked

@@ -1,20 +1,23 @@
 """The closed loop (DESIGN.md §1) and its record.
 
-One control step, every Ts::
+One control step, every Ts, as the functions below (in this order)::
 
-    scenario(t)         -> driver steer, target speed, road friction, faults
-    plant state (truth) -> measure -> x(k), v
-    reference model     -> R_r(k)
-    controller.step     -> command u(k)                       (any registered controller)
-    actuator faults     -> u_act = sigma u + Delta_u          (eq. 9)
-    physical limits     -> steer rate and angle, motor torque
-    plant               -> integrate the 8DOF model over Ts
-    record one row
+    scenario(t)           _drive      -> road friction, driver steer, target speed
+    fault schedule        _faults_at  -> ActuatorFault at t (stuck values held), true mode
+    plant state (truth)   sense       -> x(k), v, IMU ax/ay; measured values (sensor noise)
+    reference model       _reference  -> R_r(k)
+    controller.step       control     -> command u(k), its status and wall time
+                                         (a command that is not finite: the last one held)
+    actuator faults       actuate     -> u_act = sigma u + Delta_u (eq. 9), then saturate:
+                                         steer rate and angle, motor torque
+    record one row        record
+    plant                 plant.step  -> integrate the 8DOF model over Ts
+    divergence check      _divergence -> stop, marked diverged, if the vehicle spun
 
 A command that is not finite never reaches the plant: the previous command is
 held and the row is flagged (``cmd_invalid``).  A run stops early, marked
 diverged, if the plant state stops being finite or the vehicle spins (|beta|
-above ``LoopConfig.divergence_sideslip``).
+above ``LoopConfig.divergence_sideslip``, |gamma| above ``LoopConfig.divergence_yaw_rate``).
 """
 
 from __future__ import annotations
@@ -27,7 +30,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mmftc._version import __version__
-from mmftc.control.base import Controller, Observation
+from mmftc.control.base import Command, Controller, Observation
+from mmftc.errors import UserInputError
+from mmftc.faults import ActuatorFault
 from mmftc.params import ACTUATORS, STATE_NAMES, WHEELS, ActuatorLimits
 from mmftc.sim.scenario import Scenario
 from mmftc.sim.trajectory import Trajectory
@@ -52,6 +57,54 @@ class LoopConfig:
     """|gamma| beyond which the run stops, rad/s."""
 
 
+@dataclass(frozen=True)
+class Drive:
+    """What the scenario gives at t: friction under each wheel and its mean, the driver's steer
+    (road-wheel angle, rad) and the target speed (m/s)."""
+
+    mu4: np.ndarray
+    mu: float
+    delta_driver: float
+    v_ref: float
+
+
+@dataclass(frozen=True)
+class Sensed:
+    """The true measured quantities (x, v, ax, ay) and what the controller sees (``*_m``:
+    the same with sensor noise, or the same objects when the scenario has no noise)."""
+
+    x: np.ndarray
+    v: float
+    ax: float
+    ay: float
+    x_m: np.ndarray
+    v_m: float
+    ax_m: float
+    ay_m: float
+    noisy: bool
+
+
+@dataclass(frozen=True)
+class Control:
+    """One controller step: its command, the command used (``u``: the last one held when the
+    command was not finite), whether it was held, and the step's wall time in microseconds."""
+
+    cmd: Command
+    u: np.ndarray
+    invalid: bool
+    us: float
+
+
+@dataclass(frozen=True)
+class _Noise:
+    """Gaussian sensor noise: one generator per run, standard deviations per measured quantity."""
+
+    rng: np.random.Generator
+    x_std: np.ndarray
+    speed: float
+    acceleration: float
+
+
 def saturate(u, u_prev, limits: ActuatorLimits, Ts: float) -> np.ndarray:
     """Physical limits: steer rate (relative to the previous actuator output), then every magnitude."""
     u = np.asarray(u, dtype=float).copy()
@@ -63,14 +116,126 @@ def saturate(u, u_prev, limits: ActuatorLimits, Ts: float) -> np.ndarray:
     return np.clip(u, -umax, umax)
 
 
+def check_sampling_time(controller, Ts: float) -> None:
+    """A controller designed for another sampling time than the scenario's is a user error."""
+    c_Ts = getattr(controller, "Ts", None)
+    if c_Ts is not None and not math.isclose(float(c_Ts), Ts, rel_tol=1e-12, abs_tol=0.0):
+        name = getattr(controller, "name", type(controller).__name__)
+        raise UserInputError(f"controller {name!r} has Ts = {float(c_Ts):g} s but the scenario has "
+                             f"Ts = {Ts:g} s: build the controller with the scenario's Ts")
+
+
+def _noise(sensors) -> _Noise | None:
+    if not sensors.any:
+        return None
+    return _Noise(rng=np.random.default_rng(sensors.seed),
+                  x_std=np.array([sensors.beta, sensors.gamma, sensors.alpha, sensors.alpha] + [sensors.kappa] * 4),
+                  speed=sensors.speed, acceleration=sensors.acceleration)
+
+
+def _drive(scenario: Scenario, t: float, s: np.ndarray) -> Drive:
+    mu4 = scenario.mu(t)
+    return Drive(mu4=mu4, mu=float(mu4.mean()), delta_driver=scenario.driver_steer(t, s),
+                 v_ref=scenario.target_speed(t))
+
+
+def _faults_at(scenario: Scenario, t: float, held: dict[tuple[int, int], float],
+               u_act_prev: np.ndarray) -> tuple[ActuatorFault, int]:
+    """The fault at t and the true mode.  A 'stuck' event without a value holds each of its
+    actuators at its output when the event began (kept in ``held``, keyed by event and actuator)."""
+    sched = scenario.faults.schedule
+    for i, e in enumerate(sched.events):
+        if e.kind == "stuck" and e.value is None and e.active(t):
+            for a in e.actuators:
+                held.setdefault((i, a), float(u_act_prev[a]))
+    held_now = {a: v for (i, a), v in held.items() if sched.events[i].active(t)}
+    fault = sched.fault_at(t, held_now)
+    return fault, scenario.faults.true_mode(t, fault)
+
+
+def sense(plant: Plant, s: np.ndarray, u_act_prev: np.ndarray, mu4: np.ndarray,
+          noise: _Noise | None) -> Sensed:
+    """The measured state, speed and what an IMU reads at t_k; with noise, what the controller
+    sees is drawn from ``noise.rng`` (8 states, then speed, then ax and ay)."""
+    x = plant.measure(s, u_act_prev)
+    v = float(s[IVX])
+    ax, ay = plant.accelerations(s, u_act_prev, mu4)
+    if noise is None:
+        return Sensed(x, v, float(ax), float(ay), x, v, float(ax), float(ay), noisy=False)
+    x_m = x + noise.rng.standard_normal(8) * noise.x_std
+    v_m = v + noise.rng.standard_normal() * noise.speed
+    ax_m, ay_m = (float(ax), float(ay)) + noise.rng.standard_normal(2) * noise.acceleration
+    return Sensed(x, v, float(ax), float(ay), x_m, float(v_m), float(ax_m), float(ay_m), noisy=True)
+
+
+def _reference(drive: Drive, sensed: Sensed, mp: ModelParams, scenario: Scenario, cfg: LoopConfig) -> np.ndarray:
+    """R_r(k) from the driver's steer and the measured speed."""
+    veh = scenario.vehicle
+    return reference(drive.delta_driver, sensed.v_m, drive.v_ref, drive.mu, mp, veh.body, cfg.reference, veh.tyre)
+
+
+def control(controller: Controller, obs: Observation, u_hold: np.ndarray) -> Control:
+    """One controller step, timed; a command that is not six finite numbers holds ``u_hold``
+    (the last command used)."""
+    t0 = time.perf_counter()
+    cmd = controller.step(obs)
+    us = (time.perf_counter() - t0) * 1e6
+    u = np.asarray(cmd.u, dtype=float)
+    invalid = u.shape != (6,) or not np.all(np.isfinite(u))
+    if invalid:
+        u = u_hold.copy()
+    return Control(cmd=cmd, u=u, invalid=bool(invalid), us=us)
+
+
+def actuate(fault: ActuatorFault, u_cmd: np.ndarray, u_act_prev: np.ndarray, limits: ActuatorLimits,
+            Ts: float) -> np.ndarray:
+    """What the actuators deliver: the faults (eq. 9), then the physical limits."""
+    return saturate(fault.apply(u_cmd), u_act_prev, limits, Ts)
+
+
+def record(k: int, t: float, s: np.ndarray, drive: Drive, sensed: Sensed, ref: np.ndarray, fz,
+           ctrl: Control, u_act: np.ndarray, fault: ActuatorFault, mode: int) -> dict[str, float]:
+    """One row of the trajectory record (the state at t_k, before the plant step)."""
+    row: dict[str, float] = {"k": k, "t": t}
+    row.update(zip(PLANT_STATE_NAMES, s))
+    row.update(zip(STATE_NAMES, sensed.x))
+    row.update(zip(REF_NAMES, ref))
+    row.update({"v": sensed.v, "v_ref": drive.v_ref, "delta_driver": drive.delta_driver, "mu": drive.mu,
+                "mu_left": float(drive.mu4[0]), "mu_right": float(drive.mu4[1]),
+                "ax": sensed.ax, "ay": sensed.ay})
+    if sensed.noisy:
+        row.update({f"meas_{n}": float(val) for n, val in zip(STATE_NAMES, sensed.x_m)})
+        row.update({"meas_v": sensed.v_m, "meas_ax": sensed.ax_m, "meas_ay": sensed.ay_m})
+    row.update({f"Fz_{w}": f for w, f in zip(WHEELS, fz)})
+    row.update(zip(CMD_NAMES, ctrl.u))
+    row.update(zip(ACT_NAMES, u_act))
+    row.update({f"sigma_{a}": sg for a, sg in zip(ACTUATORS, fault.sigma)})
+    row.update({f"du_{a}": dl for a, dl in zip(ACTUATORS, fault.delta)})
+    row.update({"true_mode": mode, "ctrl_status": ctrl.cmd.status, "cmd_invalid": float(ctrl.invalid),
+                "ctrl_us": ctrl.us})
+    row.update(ctrl.cmd.info)
+    return row
+
+
+def _divergence(s: np.ndarray, cfg: LoopConfig) -> str:
+    """Why the run must stop after reaching plant state ``s``, or "" if it goes on."""
+    if not np.all(np.isfinite(s)):
+        return "plant state not finite"
+    if abs(math.atan2(s[4], max(s[IVX], 0.1))) > cfg.divergence_sideslip:
+        return f"|sideslip| above {math.degrees(cfg.divergence_sideslip):g} deg"
+    if abs(s[IGAMMA]) > cfg.divergence_yaw_rate:
+        return f"|yaw rate| above {cfg.divergence_yaw_rate:g} rad/s"
+    return ""
+
+
 def simulate(scenario: Scenario, controller: Controller, config: LoopConfig | None = None,
              progress: Callable[[int, int], None] | None = None) -> Trajectory:
     """Run ``controller`` on ``scenario`` and return the trajectory record."""
     cfg = config or LoopConfig()
     veh = scenario.vehicle
-    plant = Plant(veh, cfg.plant)
     Ts, n = scenario.Ts, scenario.n_steps
-    sched = scenario.faults.schedule
+    check_sampling_time(controller, Ts)
+    plant = Plant(veh, cfg.plant)
     mp_cache: dict[float, ModelParams] = {}
 
     s = plant.initial_state(scenario.initial_speed)
@@ -80,94 +245,48 @@ def simulate(scenario: Scenario, controller: Controller, config: LoopConfig | No
     held: dict[tuple[int, int], float] = {}
     controller.reset()
     scenario.reset()
-    sensors = scenario.spec.sensors
-    rng = np.random.default_rng(sensors.seed) if sensors.any else None
-    x_std = np.array([sensors.beta, sensors.gamma, sensors.alpha, sensors.alpha] + [sensors.kappa] * 4)
+    noise = _noise(scenario.spec.sensors)
     rows: list[dict[str, float]] = []
-    diverged, reason, t_div = False, "", None
+    reason, t_div = "", None
 
     for k in range(n):
         t = k * Ts
-        mu4 = scenario.mu(t)
-        mu = float(mu4.mean())
-        mp = mp_cache.get(mu)
+        drive = _drive(scenario, t, s)
+        mp = mp_cache.get(drive.mu)
         if mp is None:
-            mp = mp_cache[mu] = ModelParams.from_vehicle(veh, mu=mu)
-        d_drv = scenario.driver_steer(t, s)
-        v_ref = scenario.target_speed(t)
-        for i, e in enumerate(sched.events):
-            if e.kind == "stuck" and e.value is None and e.active(t):
-                for a in e.actuators:
-                    held.setdefault((i, a), float(u_act_prev[a]))
-        held_now = {a: v_ for (i, a), v_ in held.items() if sched.events[i].active(t)}
-        fault = sched.fault_at(t, held_now)
-        mode = scenario.faults.true_mode(t, fault)
-
-        x = plant.measure(s, u_act_prev)
-        v = float(s[IVX])
-        ax, ay = plant.accelerations(s, u_act_prev, mu4)   # what an IMU reads at t_k
-        if rng is not None:      # the controller sees noisy sensors; the record keeps the truth too
-            x_m = x + rng.standard_normal(8) * x_std
-            v_m = v + rng.standard_normal() * sensors.speed
-            ax_m, ay_m = (float(ax), float(ay)) + rng.standard_normal(2) * sensors.acceleration
-        else:
-            x_m, v_m, ax_m, ay_m = x, v, float(ax), float(ay)
-        ref = reference(d_drv, v_m, v_ref, mu, mp, veh.body, cfg.reference, veh.tyre)
-        obs = Observation(k=k, t=t, x=x_m, ref=ref, v=float(v_m), v_ref=v_ref, delta_driver=d_drv,
-                          mu=mu, u_prev=u_cmd_prev.copy(), ax=float(ax_m), ay=float(ay_m),
-                          mode_signal=mode)
-        t0 = time.perf_counter()
-        cmd = controller.step(obs)
-        ctrl_us = (time.perf_counter() - t0) * 1e6
-        u_cmd = np.asarray(cmd.u, dtype=float)
-        invalid = u_cmd.shape != (6,) or not np.all(np.isfinite(u_cmd))
-        if invalid:
-            u_cmd = u_cmd_prev.copy()
-        u_act = saturate(fault.apply(u_cmd), u_act_prev, veh.limits, Ts)
-        fz = plant.vertical_loads(s)
-
-        row: dict[str, float] = {"k": k, "t": t}
-        row.update(zip(PLANT_STATE_NAMES, s))
-        row.update(zip(STATE_NAMES, x))
-        row.update(zip(REF_NAMES, ref))
-        row.update({"v": v, "v_ref": v_ref, "delta_driver": d_drv, "mu": mu,
-                    "mu_left": float(mu4[0]), "mu_right": float(mu4[1]), "ax": float(ax), "ay": float(ay)})
-        if rng is not None:
-            row.update({f"meas_{n}": float(val) for n, val in zip(STATE_NAMES, x_m)})
-            row.update({"meas_v": float(v_m), "meas_ax": float(ax_m), "meas_ay": float(ay_m)})
-        row.update({f"Fz_{w}": f for w, f in zip(WHEELS, fz)})
-        row.update(zip(CMD_NAMES, u_cmd))
-        row.update(zip(ACT_NAMES, u_act))
-        row.update({f"sigma_{a}": sg for a, sg in zip(ACTUATORS, fault.sigma)})
-        row.update({f"du_{a}": dl for a, dl in zip(ACTUATORS, fault.delta)})
-        row.update({"true_mode": mode, "ctrl_status": cmd.status, "cmd_invalid": float(invalid),
-                    "ctrl_us": ctrl_us})
-        row.update(cmd.info)
-        rows.append(row)
-
-        s = plant.step(s, u_act, mu4, Ts)
-        u_act_prev, u_cmd_prev = u_act, u_cmd
+            mp = mp_cache[drive.mu] = ModelParams.from_vehicle(veh, mu=drive.mu)
+        fault, mode = _faults_at(scenario, t, held, u_act_prev)
+        sensed = sense(plant, s, u_act_prev, drive.mu4, noise)
+        ref = _reference(drive, sensed, mp, scenario, cfg)
+        obs = Observation(k=k, t=t, x=sensed.x_m, ref=ref, v=sensed.v_m, v_ref=drive.v_ref,
+                          delta_driver=drive.delta_driver, mu=drive.mu, u_prev=u_cmd_prev.copy(),
+                          ax=sensed.ax_m, ay=sensed.ay_m, mode_signal=mode)
+        ctrl = control(controller, obs, u_cmd_prev)
+        u_act = actuate(fault, ctrl.u, u_act_prev, veh.limits, Ts)
+        rows.append(record(k, t, s, drive, sensed, ref, plant.vertical_loads(s), ctrl, u_act, fault, mode))
+        s = plant.step(s, u_act, drive.mu4, Ts)
+        u_act_prev, u_cmd_prev = u_act, ctrl.u
         if progress is not None:
             progress(k + 1, n)
-        if not np.all(np.isfinite(s)):
-            diverged, reason = True, "plant state not finite"
-        elif abs(math.atan2(s[4], max(s[IVX], 0.1))) > cfg.divergence_sideslip:
-            diverged, reason = True, f"|sideslip| above {math.degrees(cfg.divergence_sideslip):g} deg"
-        elif abs(s[IGAMMA]) > cfg.divergence_yaw_rate:
-            diverged, reason = True, f"|yaw rate| above {cfg.divergence_yaw_rate:g} rad/s"
-        if diverged:
+        reason = _divergence(s, cfg)
+        if reason:
             t_div = (k + 1) * Ts
             break
 
-    meta = {
+    return Trajectory.from_rows(rows, _meta(scenario, controller, n, len(rows), reason, t_div))
+
+
+def _meta(scenario: Scenario, controller, n_planned: int, n_run: int, reason: str, t_div) -> dict:
+    veh = scenario.vehicle
+    return {
         "mmftc_version": __version__,
         "scenario": scenario.name,
         "scenario_source": scenario.source,
         "controller": getattr(controller, "name", type(controller).__name__),
-        "Ts": Ts,
-        "steps_planned": n,
-        "steps_run": len(rows),
-        "diverged": diverged,
+        "Ts": scenario.Ts,
+        "steps_planned": n_planned,
+        "steps_run": n_run,
+        "diverged": bool(reason),
         "divergence_reason": reason,
         "divergence_time": t_div,
         "vehicle": veh.name,
@@ -181,4 +300,3 @@ def simulate(scenario: Scenario, controller: Controller, config: LoopConfig | No
         "sideslip_limit": veh.stability.sideslip,
         "mode_switch_times": scenario.faults.modes.switch_times if scenario.faults.modes else [],
     }
-    return Trajectory.from_rows(rows, meta)
