@@ -82,10 +82,8 @@ def test_axes_are_a_cartesian_product(tmp_path):
 
 
 def test_smoke_campaign_local_processes_then_resume_runs_nothing(tmp_path, capsys):
-    out = tmp_path / "smoke"
-    t0 = time.perf_counter()
+    out = tmp_path / "smoke"     # its wall time: benchmarks/bench_campaign.py
     assert main(["campaign", str(SMOKE), "--out", str(out), "--csv", "-q", "--workers", "2"]) == 0
-    assert time.perf_counter() - t0 < 60.0
     table = pq.read_table(out / "results.parquet").to_pylist()
     assert len(table) == 18 and len({r["run_id"] for r in table}) == 18
     assert all(r["status"] == "ok" for r in table)

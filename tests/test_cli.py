@@ -76,15 +76,9 @@ def test_modes_command(tmp_path, capsys):
     assert "did you mean 'oracle'" in capsys.readouterr().err
 
 
-def test_bench_command(tmp_path, capsys):
-    assert main(["bench", "--quick", "--repeat", "5", "--json", str(tmp_path / "b.json")]) == 0
-    res = json.loads((tmp_path / "b.json").read_text())
-    for k in ("mmftcs_step_us", "bank_step_us", "plant_realtime_factor", "closed_loop_realtime_factor",
-              "bank_vs_cvxpy_ratio", "recognizer_vs_skfuzzy_ratio", "plant_vs_commonroad_ratio"):
-        assert res[k] > 0, k          # every peer is installed with the test extra
-    assert res["bank_vs_cvxpy_max_difference"] < 1e-4
-    assert res["recognizer_vs_skfuzzy_max_difference"] < 1e-6
-    assert set(res["plant_us_per_vehicle_by_batch"]) == {"1", "10", "100"}
+def test_bench_refuses_too_few_repeats():
+    # the bench itself runs in benchmarks/bench_command.py (speed is not measured by the suite);
+    # the peers' answers are checked in test_peers.py and test_fuzzy.py
     assert main(["bench", "--repeat", "1"]) == 2
 
 

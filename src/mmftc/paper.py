@@ -18,7 +18,7 @@ from pathlib import Path
 from mmftc.control.base import make_controller
 from mmftc.report.figures import plot_paper
 from mmftc.sim.loop import simulate
-from mmftc.sim.metrics import METRIC_KEYS, compute_metrics, switching_jumps
+from mmftc.sim.metrics import METRIC_KEYS, compute_metrics, qp_fallbacks, switching_jumps
 from mmftc.sim.scenario import load_scenario
 from mmftc.sim.trajectory import atomic_write_json, atomic_write_text
 
@@ -68,7 +68,7 @@ def run_paper(out, controllers: Sequence[str] = CONTROLLERS, tests: Sequence[str
                                           "from_first_switch": {k: after[k] for k in METRIC_KEYS},
                                           "settled": {k: settled[k] for k in ("yaw_rate_error_max",
                                                                               "alpha_f_error_max")},
-                                          "qp_fallbacks": int((traj["ctrl_status"] == 1).sum())}
+                                          "qp_fallbacks": qp_fallbacks(traj)}
             if figures:
                 plot_paper(traj, out / "figures" / f"{test}_{name}.png",
                            title=f"{test}: {name} ({sc.description.split(':')[0]})")

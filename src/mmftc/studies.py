@@ -11,7 +11,8 @@ from collections.abc import Callable, Sequence
 
 from mmftc.control.base import make_controller
 from mmftc.sim.loop import simulate
-from mmftc.sim.metrics import compute_metrics
+from mmftc.faults import MODES
+from mmftc.sim.metrics import compute_metrics, qp_fallbacks
 from mmftc.sim.scenario import Scenario, parse_scenario
 
 
@@ -31,7 +32,7 @@ def mode_hold_scenario(mode: int, speed: float = 20.0, steer_deg: float = 1.5, o
     })
 
 
-def mode_hold_study(controllers: Sequence[str], modes: Sequence[int] = tuple(range(1, 9)),
+def mode_hold_study(controllers: Sequence[str], modes: Sequence[int] = MODES,
                     progress: Callable[[int, int], None] | None = None, **scenario_kw) -> list[dict]:
     onset = scenario_kw.get("onset", 2.0)
     rows = []
@@ -43,7 +44,7 @@ def mode_hold_study(controllers: Sequence[str], modes: Sequence[int] = tuple(ran
             traj = simulate(sc, make_controller(name, sc.vehicle, sc.Ts))
             m = compute_metrics(traj, t_start=onset)
             rows.append({"mode": mode, "controller": name, **m,
-                         "qp_fallbacks": int((traj["ctrl_status"] == 1).sum()),
+                         "qp_fallbacks": qp_fallbacks(traj),
                          "max_abs_torque_cmd": float(max(abs(traj[f"u_T_{w}"]).max() for w in ("fl", "fr", "rl", "rr"))),
                          "slack_max": float(traj["slack"].max()) if "slack" in traj else 0.0})
             done += 1
@@ -68,7 +69,7 @@ def mode_hold_markdown(rows: list[dict], controllers: Sequence[str]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def recognition_study(recognizer, controller: str = "mpc", modes: Sequence[int] = tuple(range(1, 9)),
+def recognition_study(recognizer, controller: str = "mpc", modes: Sequence[int] = MODES,
                       settle: float = 0.5, progress: Callable[[int, int], None] | None = None,
                       **scenario_kw) -> dict:
     """Each mode held after a switch, run with ``controller``; the recognizer reads every sample
@@ -79,18 +80,18 @@ def recognition_study(recognizer, controller: str = "mpc", modes: Sequence[int] 
     from mmftc.modeset import trajectory_features
 
     onset = scenario_kw.get("onset", 2.0)
-    conf = np.zeros((8, 8), dtype=int)
+    at = {m: i for i, m in enumerate(MODES)}          # row / column of each mode
+    conf = np.zeros((len(MODES), len(MODES)), dtype=int)
     for n, mode in enumerate(modes):
         sc = mode_hold_scenario(mode, **scenario_kw)
         traj = simulate(sc, make_controller(controller, sc.vehicle, sc.Ts))
         f = trajectory_features(traj)[traj["t"] >= onset + settle - 1e-9]
-        got = recognizer.weights(f).argmax(axis=1) + 1
-        for g in got:
-            conf[mode - 1, g - 1] += 1
+        for g in recognizer.weights(f).argmax(axis=1):   # the weights' columns are MODES in order
+            conf[at[mode], g] += 1
         if progress:
             progress(n + 1, len(modes))
     rows = conf.sum(axis=1)
-    per_mode = {int(m): (float(conf[m - 1, m - 1] / rows[m - 1]) if rows[m - 1] else None) for m in modes}
+    per_mode = {int(m): (float(conf[at[m], at[m]] / rows[at[m]]) if rows[at[m]] else None) for m in modes}
     return {"controller": controller, "settle": settle, "scenario": dict(scenario_kw),
             "confusion": conf.tolist(), "accuracy_per_mode": per_mode,
             "accuracy": float(np.trace(conf) / conf.sum())}
@@ -98,10 +99,10 @@ def recognition_study(recognizer, controller: str = "mpc", modes: Sequence[int] 
 
 def recognition_markdown(res: dict) -> str:
     conf = res["confusion"]
-    lines = ["| true \\ recognised | " + " | ".join(str(m) for m in range(1, 9)) + " | share right |",
-             "|" + " --- |" * 10]
-    for m in range(1, 9):
+    lines = ["| true \\ recognised | " + " | ".join(str(m) for m in MODES) + " | share right |",
+             "|" + " --- |" * (len(MODES) + 2)]
+    for m, counts in zip(MODES, conf):
         acc = res["accuracy_per_mode"].get(m)
-        lines.append(f"| {m} | " + " | ".join(str(v) for v in conf[m - 1]) + f" | {'' if acc is None else f'{acc:.2f}'} |")
+        lines.append(f"| {m} | " + " | ".join(str(v) for v in counts) + f" | {'' if acc is None else f'{acc:.2f}'} |")
     lines.append(f"\nOverall: {res['accuracy']:.3f} of the samples.")
     return "\n".join(lines) + "\n"

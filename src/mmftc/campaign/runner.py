@@ -43,12 +43,10 @@ BLAS_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREAD
 
 def execute_run(run: Run | dict) -> dict:
     """Run one scenario with one controller and return its row; never raises for a failing run."""
-    import numpy as np
-
     from mmftc.control.base import make_controller
     from mmftc.sim.criteria import manoeuvre_criteria
     from mmftc.sim.loop import simulate
-    from mmftc.sim.metrics import compute_metrics, switching_jumps
+    from mmftc.sim.metrics import run_metrics, switching_jumps
     from mmftc.sim.scenario import parse_scenario
 
     if isinstance(run, dict):
@@ -59,15 +57,11 @@ def execute_run(run: Run | dict) -> dict:
         scenario = parse_scenario(run.scenario, f"run {run.run_id}")
         controller = make_controller(run.controller, scenario.vehicle, scenario.Ts)
         traj = simulate(scenario, controller)
-        row.update(compute_metrics(traj))
+        row.update(run_metrics(traj))    # the contract metrics, qp_fallbacks, invalid_inputs, in_stable_range
         row.update(switching_jumps(traj))
         row.update(manoeuvre_criteria(traj, scenario))
-        lim = scenario.vehicle.stability
-        row["in_stable_range"] = bool(row["stable"] and row["sideslip_max"] <= lim.sideslip
-                                      and row["slip_ratio_violation_s"] == 0.0)
         row["steps_run"] = len(traj)
         row["divergence_reason"] = traj.meta.get("divergence_reason", "")
-        row["qp_fallbacks"] = int(np.sum(traj["ctrl_status"] > 0)) if "ctrl_status" in traj else 0
         row["status"], row["error"] = "ok", None
     except Exception as e:   # one bad run must not stop the campaign: record it
         tb = traceback.format_exc(limit=-3)

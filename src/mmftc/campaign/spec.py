@@ -226,14 +226,14 @@ def shipped_campaigns() -> dict[str, Path]:
 
 def _base_scenario(name: str, folder: Path) -> tuple[dict, str]:
     """The base scenario's TOML as a dict, and a short label for it."""
-    from mmftc.sim.scenario import _shipped_dir, read_toml, shipped_scenarios
+    from mmftc.sim.scenario import read_toml, shipped_dir, shipped_scenarios
     p = Path(name)
     if p.suffix == ".toml":
         return read_toml(p if p.is_absolute() else folder / p), p.stem
     known = shipped_scenarios()
     if name not in known:
         raise UnknownNameError("scenario", name, list(known))
-    return tomllib.loads((_shipped_dir() / f"{name}.toml").read_text()), name
+    return tomllib.loads((shipped_dir() / f"{name}.toml").read_text()), name
 
 
 def _fault_cases(axes: list[FaultAxis]) -> list[dict]:

@@ -11,6 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from mmftc.faults import MODES  # noqa: E402
 from mmftc.params import WHEELS  # noqa: E402
 from mmftc.sim.trajectory import Trajectory  # noqa: E402
 
@@ -148,15 +149,15 @@ def plot_paper(traj: Trajectory, path: str | os.PathLike, title: str | None = No
 
     ax = axs[0, 0]
     if "lambda_1" in traj:
-        for i in range(1, 9):
-            ax.plot(k, traj[f"lambda_{i}"], color=MODE_COLOURS[i - 1], lw=1.2, label=f"$\\lambda_{i}$")
+        for c, i in enumerate(MODES):
+            ax.plot(k, traj[f"lambda_{i}"], color=MODE_COLOURS[c], lw=1.2, label=f"$\\lambda_{i}$")
         ax.set_ylim(-0.05, 1.05)
         ax.set_ylabel(r"weights $\lambda_t$")
         tm = traj["true_mode"].astype(int)
-        for i in range(1, 9):   # the true mode as a band at the top
+        for c, i in enumerate(MODES):   # the true mode as a band at the top
             sel = tm == i
             if sel.any():
-                ax.fill_between(k, 1.0, 1.05, where=sel, color=MODE_COLOURS[i - 1], step="mid", lw=0)
+                ax.fill_between(k, 1.0, 1.05, where=sel, color=MODE_COLOURS[c], step="mid", lw=0)
         ax.legend(loc="center left", fontsize=7, ncol=2, title="band: true mode", title_fontsize=7)
     else:
         ax.step(k, traj["true_mode"], where="post", color="k")

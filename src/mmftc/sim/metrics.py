@@ -8,14 +8,30 @@ Keys and units exactly as the contract gives them:
     slip_ratio_max                           max |kappa| over the four wheels
     slip_ratio_violation_s                   seconds any |kappa| exceeds the stable range
     torque_limit_violation_s                 seconds any commanded torque exceeds its limit
-    mode_accuracy                            share of steps where argmax lambda is the true mode
-                                             (None where the controller has no recognizer)
-    mode_detection_delay_s                   mean time from a mode switch to argmax lambda being right
+    mode_accuracy                            share of steps where argmax lambda is the true mode,
+                                             over the steps whose true mode is one of the eight
+                                             typical modes (None where the controller has no
+                                             recognizer or no typical mode is ever true)
+    mode_detection_delay_s                   mean time from a switch into a typical mode to argmax
+                                             lambda being right (None: no such switch)
     stable                                   True when the run ends with no divergence
     controller_step_us_median                wall time of one controller step, microseconds
 
 A switch that is never recognised before the next switch (or the end) counts
-with the whole time to that point.
+with the whole time to that point.  A fault that is none of the typical modes
+(true mode 0, e.g. one wheel's motor) cannot be recognised by a recognizer of
+the eight modes: its samples and the switches into it are left out of both.
+
+Beside the contract metrics, counts and a verdict that ``mmftc run``, the paper's
+``extra.json``, the studies and campaigns report under the same names:
+
+    qp_fallbacks        steps where a QP failed and the LQR law was used (Status.FALLBACK)
+    invalid_inputs      steps where the observation was not valid (Status.INVALID_INPUT) or the
+                        command was not finite and the last one was held (cmd_invalid)
+    in_stable_range     stable, max |beta| within the vehicle's sideslip limit and no |kappa|
+                        ever beyond its stable range
+
+``run_metrics`` gives all of them at once.
 """
 
 from __future__ import annotations
@@ -24,7 +40,9 @@ import math
 
 import numpy as np
 
-from mmftc.params import WHEELS
+from mmftc.control.base import Status
+from mmftc.faults import MODES
+from mmftc.params import WHEELS, StabilityLimits
 from mmftc.sim.trajectory import Trajectory
 
 METRIC_KEYS = (
@@ -32,15 +50,24 @@ METRIC_KEYS = (
     "slip_ratio_max", "slip_ratio_violation_s", "torque_limit_violation_s", "mode_accuracy",
     "mode_detection_delay_s", "stable", "controller_step_us_median",
 )
-LAMBDA_COLUMNS = tuple(f"lambda_{i}" for i in range(1, 9))
+LAMBDA_COLUMNS = tuple(f"lambda_{i}" for i in MODES)
 
 
 def recognised_mode(traj: Trajectory) -> np.ndarray | None:
-    """argmax lambda as a mode number 1..8 per step, or None if the run has no recognizer."""
+    """argmax lambda as a typical mode number (``MODES``) per step, or None if the run has no recognizer."""
     if not all(c in traj for c in LAMBDA_COLUMNS):
         return None
     lam = traj.matrix(LAMBDA_COLUMNS)
-    return np.argmax(lam, axis=1) + 1
+    return np.asarray(MODES)[np.argmax(lam, axis=1)]
+
+
+def mode_accuracy(true: np.ndarray, rec: np.ndarray) -> float | None:
+    """Share of the steps whose true mode is a typical mode where ``rec`` is that mode;
+    None when no step has a typical true mode."""
+    typical = np.isin(true, MODES)
+    if not typical.any():
+        return None
+    return float(np.mean(rec[typical] == true[typical]))
 
 
 def compute_metrics(traj: Trajectory, t_start: float | None = None) -> dict:
@@ -77,22 +104,62 @@ def compute_metrics(traj: Trajectory, t_start: float | None = None) -> dict:
     rec = recognised_mode(traj)
     if rec is not None:
         true = traj["true_mode"].astype(int)
-        out["mode_accuracy"] = float(np.mean(rec == true))
+        out["mode_accuracy"] = mode_accuracy(true, rec)
         out["mode_detection_delay_s"] = detection_delay(true, rec, Ts)
     return out
 
 
 def detection_delay(true: np.ndarray, rec: np.ndarray, Ts: float) -> float | None:
-    """Mean over mode switches of the time until the recognised mode equals the new true mode."""
+    """Mean over the switches into a typical mode of the time until the recognised mode equals
+    the new true mode (until the next switch or the end if never); None without such a switch."""
     switches = [i for i in range(1, len(true)) if true[i] != true[i - 1]]
-    if not switches:
-        return None
     ends = switches[1:] + [len(true)]
     delays = []
     for i, end in zip(switches, ends):
+        if true[i] not in MODES:
+            continue
         hit = np.nonzero(rec[i:end] == true[i])[0]
         delays.append((hit[0] if hit.size else end - i) * Ts)
-    return float(np.mean(delays))
+    return float(np.mean(delays)) if delays else None
+
+
+def qp_fallbacks(traj: Trajectory) -> int:
+    """Steps where a QP failed or was infeasible and the clipped LQR law was used."""
+    if "ctrl_status" not in traj:
+        return 0
+    return int(np.sum(traj["ctrl_status"] == Status.FALLBACK))
+
+
+def invalid_inputs(traj: Trajectory) -> int:
+    """Steps where the observation was not valid (the controller held its last command) or the
+    command was not finite (the loop held the last one)."""
+    bad = np.zeros(len(traj), dtype=bool)
+    if "ctrl_status" in traj:
+        bad |= traj["ctrl_status"] == Status.INVALID_INPUT
+    if "cmd_invalid" in traj:
+        bad |= traj["cmd_invalid"] != 0
+    return int(bad.sum())
+
+
+def in_stable_range(traj: Trajectory, metrics: dict | None = None) -> bool:
+    """Stricter than ``stable``: no divergence, max |beta| within the vehicle's sideslip limit
+    (the record's ``sideslip_limit``) and no |kappa| ever beyond its stable range.
+    ``metrics``: this run's ``compute_metrics``, if already computed."""
+    m = compute_metrics(traj) if metrics is None else metrics
+    if not m["stable"]:
+        return False
+    if m["sideslip_max"] is None:   # no samples: nothing went out of range
+        return True
+    return bool(m["sideslip_max"] <= float(traj.meta.get("sideslip_limit", StabilityLimits.sideslip))
+                and m["slip_ratio_violation_s"] == 0.0)
+
+
+def run_metrics(traj: Trajectory) -> dict:
+    """The contract metrics of one run and ``qp_fallbacks``, ``invalid_inputs``, ``in_stable_range``
+    (what ``mmftc run`` writes to metrics.json and a campaign to its rows)."""
+    m = compute_metrics(traj)
+    return {**m, "qp_fallbacks": qp_fallbacks(traj), "invalid_inputs": invalid_inputs(traj),
+            "in_stable_range": in_stable_range(traj, m)}
 
 
 def switching_jumps(traj: Trajectory, window_s: float = 1.0) -> dict:

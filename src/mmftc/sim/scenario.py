@@ -354,14 +354,15 @@ def load_scenario_file(path: str | Path) -> Scenario:
     return parse_scenario(read_toml(path), str(path))
 
 
-def _shipped_dir():
+def shipped_dir():
+    """The folder of the shipped scenario files (a package resource)."""
     return resources.files("mmftc") / "scenarios"
 
 
 def shipped_scenarios() -> dict[str, str]:
     """Shipped scenario name -> its one-line description."""
     out = {}
-    for f in sorted(_shipped_dir().iterdir(), key=lambda p: p.name):
+    for f in sorted(shipped_dir().iterdir(), key=lambda p: p.name):
         if f.name.endswith(".toml"):
             data = tomllib.loads(f.read_text())
             out[f.name[:-5]] = data.get("description", "").strip().splitlines()[0] if data.get("description") else ""
@@ -376,5 +377,5 @@ def load_scenario(name_or_path: str) -> Scenario:
     known = shipped_scenarios()
     if name_or_path not in known:
         raise UnknownNameError("scenario", name_or_path, list(known))
-    f = _shipped_dir() / f"{name_or_path}.toml"
+    f = shipped_dir() / f"{name_or_path}.toml"
     return parse_scenario(tomllib.loads(f.read_text()), f"scenario {name_or_path}")
