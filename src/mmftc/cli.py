@@ -84,7 +84,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from mmftc.control.registry import entry, make_controller, parse_settings
     from mmftc.report.figures import plot_run
     from mmftc.sim.loop import simulate
-    from mmftc.sim.metrics import compute_metrics
+    from mmftc.sim.metrics import run_metrics
     from mmftc.sim.scenario import load_scenario
     from mmftc.sim.trajectory import atomic_write_json
 
@@ -95,7 +95,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     progress = None if args.quiet else _progress_bar(f"{scenario.name} / {args.controller}")
     traj = simulate(scenario, controller, progress=progress)
-    metrics = compute_metrics(traj)
+    metrics = run_metrics(traj)     # the contract metrics, qp_fallbacks, invalid_inputs, in_stable_range
     csv_path = traj.to_csv(out / "trajectory.csv")
     record = {"scenario": scenario.name, "controller": args.controller, "params": params, "metrics": metrics}
     from mmftc.sim.criteria import manoeuvre_criteria
@@ -116,7 +116,8 @@ def cmd_run(args: argparse.Namespace) -> int:
           f"{'stable' if metrics['stable'] else 'DIVERGED: ' + traj.meta['divergence_reason']}")
     print(f"  yaw-rate error max {metrics['yaw_rate_error_max']:.4g} rad/s, "
           f"alpha_f error max {metrics['alpha_f_error_max']:.4g} rad, "
-          f"slip ratio max {metrics['slip_ratio_max']:.4g}")
+          f"slip ratio max {metrics['slip_ratio_max']:.4g}, in stable range {metrics['in_stable_range']}, "
+          f"QP fallbacks {metrics['qp_fallbacks']}")
     for p in written:
         print(f"  wrote {p}")
     return 0
