@@ -81,6 +81,57 @@ class ActuatorFault:
 
 NOMINAL = ActuatorFault()
 
+ESTIMATE_KINDS = ("normal", "loss_of_effectiveness", "offset", "stuck")
+"""What a fault estimate says of an actuator: kind k is ESTIMATE_KINDS[k] (``stuck``: it delivers
+a value that no longer follows its command, sigma = 0)."""
+
+
+def fault_kinds(sigma, delta) -> tuple[int, ...]:
+    """The kind (an index into ESTIMATE_KINDS) of each actuator of a fault given by sigma and
+    Delta_u: normal, loss of effectiveness (sigma < 1, no offset), offset (sigma = 1), stuck
+    (sigma = 0 with a held value).  A dead actuator (sigma = 0, Delta = 0) is a loss of
+    effectiveness; it is also stuck at zero, and :func:`kind_matches` accepts both."""
+    out = []
+    for s, d in zip(sigma, delta):
+        if s == 1.0 and d == 0.0:
+            out.append(0)
+        elif d == 0.0:
+            out.append(1)
+        elif s == 1.0:
+            out.append(2)
+        else:
+            out.append(3)
+    return tuple(out)
+
+
+def kind_matches(true_kind: int, sigma: float, delta: float, estimated: int) -> bool:
+    """Whether an estimated kind names the true fault of an actuator (a dead actuator is
+    both a loss of effectiveness and stuck at zero)."""
+    if estimated == true_kind:
+        return True
+    return true_kind == 1 and sigma == 0.0 and estimated == 3
+
+
+@dataclass(frozen=True)
+class FaultEstimate:
+    """What an estimator believes of each of the six actuators at one sample."""
+
+    kind: tuple[int, ...]
+    """Index into ESTIMATE_KINDS per actuator."""
+    sigma: tuple[float, ...]
+    """Estimated effectiveness (1 where no loss of effectiveness is seen)."""
+    delta: tuple[float, ...]
+    """Estimated offset Delta_u (for a stuck actuator: the value it holds), SI units."""
+    stuck: tuple[bool, ...]
+    """The delivered value no longer follows the command."""
+    confidence: tuple[float, ...]
+    """The estimated kind's share of the matching degrees, in (0, 1]."""
+
+    @property
+    def faulty(self) -> tuple[int, ...]:
+        """Indices of the actuators estimated faulty."""
+        return tuple(i for i, k in enumerate(self.kind) if k != 0)
+
 
 @dataclass(frozen=True)
 class FaultEvent:

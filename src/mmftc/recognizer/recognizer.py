@@ -20,7 +20,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from mmftc.faults import MODES
+from mmftc.faults import MODES, FaultEstimate
 from mmftc.recognizer.fuzzy import FIS
 from mmftc.recognizer.modeset import features_from, load_modeset, modeset_fis
 
@@ -33,6 +33,8 @@ class Residual:
     """The observer's unfiltered offset estimate per actuator, u_delivered - u_d (eq. 21)."""
     u_cmd: np.ndarray
     """The command u_d those deliveries answer to (the controller's previous command)."""
+    delta_hat: np.ndarray | None = None
+    """The observer's filtered offset estimate, what the stuck modes' controllers compensate."""
 
 
 @dataclass(frozen=True)
@@ -42,6 +44,12 @@ class Recognition:
     features: np.ndarray
     """The inputs the recognizer used."""
     info: dict = field(default_factory=dict)
+    magnitudes: tuple[np.ndarray, np.ndarray] | None = None
+    """Per typical mode (rows in MODES order) the sigma and Delta_u of the six actuators that
+    mode's controller is to use now, (8, 6) each; None: the typical modes' own (Table 2, with
+    the observer's offsets in the stuck modes)."""
+    estimate: FaultEstimate | None = None
+    """The per-actuator fault estimate, where the recognizer makes one."""
 
     @property
     def mode(self) -> int:

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mmftc.faults import MODES, MOTOR_LOE_SIGMA, MOTOR_STUCK_DELTA, STEER_LOE_SIGMA, STEER_STUCK_DELTA
+from mmftc.recognizer.estimator import LOE, NORMAL, OFFSET, STUCK, EstimatorConfig, FaultEstimator
 from mmftc.recognizer.recognizer import Recognition, Residual, normalise, uniform_weights
 
 # hypothesis index per group: 0 normal, 1 loss of effectiveness, 2 stuck
@@ -102,3 +103,120 @@ class ResidualRecognizer:
                           for s, m in (_MODE_HYP[t] for t in MODES)])
         return Recognition(lambdas=normalise(theta), features=np.concatenate([residual.delta_raw, residual.u_cmd]),
                            info={"residual": 1.0}), state
+
+
+# ---------------------------------------------------------------------------
+# The same hypotheses with magnitudes estimated per actuator
+
+_GROUPS = ((0, 2), (2, 6))
+_TYPICAL = ((STEER_LOE_SIGMA, STEER_STUCK_DELTA), (MOTOR_LOE_SIGMA, MOTOR_STUCK_DELTA))
+
+
+@dataclass(frozen=True)
+class EstimatingConfig:
+    estimator: EstimatorConfig = EstimatorConfig()
+    """The per-actuator estimator (its scales and smoothing are the misfits' too)."""
+    fault_prior: float = 0.8
+    """Prior weight of a typical-magnitude faulty hypothesis against the normal one (1)."""
+
+    def __post_init__(self) -> None:
+        if not (0.0 < self.fault_prior <= 1.0):
+            raise ValueError(f"EstimatingConfig.fault_prior = {self.fault_prior!r} is not allowed: must be in (0, 1]")
+
+
+class EstimatingRecognizer:
+    """The residual recognizer with the per-actuator fault estimate (``estimator.py``).
+
+    Each group's loss-of-effectiveness and stuck hypotheses come in two variants: the typical
+    magnitudes of Table 2 on every actuator of the group (as :class:`ResidualRecognizer`), and
+    the magnitudes estimated per actuator (sigma_i; offset Delta_i or stuck at c_i), so a single
+    wheel, half a steer or a motor stuck at whatever torque it had is one of the hypotheses too.
+    A variant's degree is ``prior g(D) exp(-(E - E_min)/2)``: E its misfit, D its distinctness
+    from normal (g(D) = 0 where the data cannot tell it from normal, so it gets no weight), the
+    prior ``fault_prior`` for the typical magnitudes and the estimator's (lower) for the fitted
+    ones, so that where both explain the data the paper's typical modes come out.  A hypothesis
+    takes the degree, and the magnitudes, of its better variant.
+
+    Besides lambda, the recognition carries ``magnitudes``: per typical mode the (sigma, Delta)
+    of all six actuators that its LQR-MPC is to be designed for (Table 2's structure, this
+    sample's magnitudes), and ``estimate``: the per-actuator :class:`FaultEstimate`.
+    """
+
+    name = "estimating"
+
+    def __init__(self, config: EstimatingConfig | None = None):
+        self.config = config or EstimatingConfig()
+        self.estimator = FaultEstimator(self.config.estimator)
+
+    def initial_state(self) -> np.ndarray:
+        return self.estimator.initial_state()
+
+    def _groups(self, sums, fits, dhat):
+        """Per group: degrees of normal, LoE, stuck, and (sigma, delta) of the LoE and stuck
+        hypotheses for the group's actuators."""
+        est = self.estimator
+        b = est.config.smoothing
+        g = est.distinct
+        p_typ = self.config.fault_prior
+        p_fit = est.config.prior
+        p_held = est.config.stuck_prior
+        n, su, suu, sr, sur, srr = sums.T
+        sc = est._s
+        out = []
+        for (i0, i1), (sig, dl) in zip(_GROUPS, _TYPICAL):
+            idx = slice(i0, i1)
+            dls = dl / sc[idx]
+            am = sig - 1.0
+            e_n = float(fits.E[NORMAL, idx].sum())
+            e_tl = b * float(np.sum(srr[idx] - 2.0 * am * sur[idx] + am * am * suu[idx]))
+            d_tl = b * float(np.sum(am * am * suu[idx]))
+            e_ts = b * float(np.sum(srr[idx] - 2.0 * dls * sr[idx] + dls * dls * n[idx]))
+            d_ts = b * float(np.sum(dls * dls * n[idx]))
+            e_fl = float(fits.E[LOE, idx].sum())
+            d_fl = float(fits.D[LOE, idx].sum())
+            # fitted stuck: per actuator the better of an offset and stuck at a value
+            off = fits.E[OFFSET, idx] - 2.0 * math.log(p_fit) <= fits.E[STUCK, idx] - 2.0 * math.log(p_held)
+            e_fs = float(np.where(off, fits.E[OFFSET, idx], fits.E[STUCK, idx]).sum())
+            d_fs = float(np.where(off, fits.D[OFFSET, idx], fits.D[STUCK, idx]).sum())
+            p_fs = p_fit if off.all() else p_held
+            e_min = min(e_n, e_tl, e_ts, e_fl, e_fs)
+            deg = lambda p, d, e: p * float(g(d)) * math.exp(-0.5 * (e - e_min))  # noqa: E731
+            t_l, f_l = deg(p_typ, d_tl, e_tl), deg(p_fit, d_fl, e_fl)
+            t_s, f_s = deg(p_typ, d_ts, e_ts), deg(p_fs, d_fs, e_fs)
+            k = i1 - i0
+            if t_l >= f_l:
+                loe = (np.full(k, sig), np.zeros(k))
+            else:
+                loe = (1.0 + g(fits.D[LOE, idx]) * fits.a[idx], np.zeros(k))
+            if t_s >= f_s:
+                stuck = (np.ones(k), np.asarray(dhat[idx], dtype=float))
+            else:
+                stuck = (np.where(off, 1.0, 0.0),
+                         np.where(off, g(fits.D[OFFSET, idx]) * fits.delta[idx], fits.held[idx]))
+            out.append(((math.exp(-0.5 * (e_n - e_min)), max(t_l, f_l), max(t_s, f_s)),
+                        ((np.ones(k), np.zeros(k)), loe, stuck)))
+        return out
+
+    def recognize(self, state, obs, residual: Residual | None):
+        if residual is None:
+            return Recognition(lambdas=uniform_weights(), features=np.zeros(0), info={"residual": 0.0}), state
+        sums = self.estimator.update(state, residual.delta_raw, residual.u_cmd)
+        fits = self.estimator.fits(sums)
+        dhat = residual.delta_hat if residual.delta_hat is not None else np.zeros(6)
+        (ds, ms), (dm, mm) = self._groups(sums, fits, dhat)
+        theta = np.empty(len(MODES))
+        sigma = np.empty((len(MODES), 6))
+        delta = np.empty((len(MODES), 6))
+        for j, t in enumerate(MODES):
+            hs, hm = _MODE_HYP[t]
+            if hm is None:           # mode 5: motors normal or in loss of effectiveness, merged
+                hm_deg = max(dm[0], dm[1])
+                hm = 0
+            else:
+                hm_deg = dm[hm]
+            theta[j] = ds[hs] * hm_deg
+            sigma[j, :2], delta[j, :2] = ms[hs]
+            sigma[j, 2:], delta[j, 2:] = mm[hm]
+        return Recognition(lambdas=normalise(theta), features=np.concatenate([residual.delta_raw, residual.u_cmd]),
+                           info={"residual": 1.0}, magnitudes=(sigma, delta),
+                           estimate=self.estimator.estimate(sums, fits)), sums

@@ -1,0 +1,168 @@
+"""Per-actuator fault estimation on the stuck-fault observer's residuals.
+
+Every sample the observer (eqs. 19-21, ``control/observer.py``) reads, per actuator i, the raw
+offset ``r_i = w_i - u_i`` between what the actuator delivered (w) and what it was asked for
+(u, the previous command).  Eq. (9) says ``w_i = sigma_i u_i + Delta_i``.  Four hypotheses per
+actuator, each with at most one parameter fitted to the recent samples:
+
+    normal                 w = u                      (nothing fitted)
+    loss of effectiveness  w = sigma u                (sigma in [0, 1])
+    offset (the paper's    w = u + Delta              (sigma = 1)
+      "stuck": T = T_d + Delta T)
+    stuck at a value       w = c                      (sigma = 0, Delta = c: no longer follows u)
+
+The fits are exponentially weighted least squares with forgetting ``f`` (``1 - smoothing``),
+from six running sums per actuator on scaled values (u/s, r/s, with s the residual that counts
+as one standard deviation: ``steer_scale``, ``torque_scale``)::
+
+    S <- f S + [1, u, u^2, r, u r, r^2]
+
+so a fault that starts, changes or ends is followed within a few samples.  Every hypothesis h
+has two numbers, both on the scale of a smoothed squared residual (``b = 1 - f`` times the sums,
+the same scale as the typical-mode misfits of ``residual.py``):
+
+* its misfit ``E_h``: the weighted squared residual left with the fitted parameter;
+* its distinctness ``D_h``: the weighted squared difference between what it predicts and what
+  the normal hypothesis predicts.  For a one-parameter least-squares fit ``E_normal - E_h = D_h``
+  (the fit can only explain what it is distinct by), and where the command has been near zero
+  (loss of effectiveness) or the fitted value is near nominal, D_h is near zero: the data cannot
+  tell that hypothesis from normal, and it gets no weight, ``g(D) = 1 - exp(-D / D0)``.
+
+The estimate per actuator is then: each hypothesis's matching degree
+``prior_h g(D_h) exp(-(E_h - E_min)/2)`` (normal: prior 1, g = 1), the most likely kind, its
+confidence (its share of the degrees), and the magnitudes: ``sigma_hat = 1 + g(D_L) a`` for loss
+of effectiveness (a = sigma - 1 fitted, shrunk to nominal where it is not distinct),
+``Delta_hat = g(D_O) Delta`` for an offset, ``(0, c)`` for stuck at c.  ``stuck`` is the flag
+"the delivered value no longer follows the command": the stuck hypothesis is the most likely.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from mmftc.faults import FaultEstimate
+
+KINDS = ("normal", "loss_of_effectiveness", "offset", "stuck")
+NORMAL, LOE, OFFSET, STUCK = range(4)
+_TINY = 1e-12
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    steer_scale: float = math.radians(0.1)
+    """Residual that counts as one standard deviation for a steer actuator, rad."""
+    torque_scale: float = 10.0
+    """The same for a motor, N·m (the no-fault model mismatch is below 5 N·m)."""
+    smoothing: float = 0.4
+    """b = 1 - f, the weight of the newest sample, in (0, 1]."""
+    distinct: float = 2.0
+    """D0 of g(D) = 1 - exp(-D / D0): how distinct from normal a hypothesis must be to count."""
+    prior: float = 0.5
+    """Prior weight of a fitted faulty hypothesis against the normal one (1)."""
+    stuck_prior: float = 0.45
+    """Prior of 'stuck at a value' (a little below the others: with a steady command it explains
+    the data exactly as well as they do, and then they are the likelier reading)."""
+
+    def __post_init__(self) -> None:
+        for n in ("steer_scale", "torque_scale", "distinct"):
+            v = getattr(self, n)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"EstimatorConfig.{n} = {v!r} is not allowed: must be > 0")
+        for n in ("smoothing", "prior", "stuck_prior"):
+            v = getattr(self, n)
+            if not (0.0 < v <= 1.0):
+                raise ValueError(f"EstimatorConfig.{n} = {v!r} is not allowed: must be in (0, 1]")
+
+    def scales(self) -> np.ndarray:
+        return np.array([self.steer_scale] * 2 + [self.torque_scale] * 4)
+
+
+@dataclass(frozen=True)
+class Fits:
+    """The hypotheses of every actuator at one sample (arrays over the six actuators)."""
+
+    E: np.ndarray
+    """(4, 6) misfits of normal, loss of effectiveness, offset, stuck."""
+    D: np.ndarray
+    """(4, 6) distinctness from normal (0 for normal)."""
+    a: np.ndarray
+    """(6,) fitted sigma - 1 (loss of effectiveness)."""
+    delta: np.ndarray
+    """(6,) fitted offset, SI units."""
+    held: np.ndarray
+    """(6,) fitted stuck value c, SI units."""
+
+
+class FaultEstimator:
+    """The estimator; its state is the running sums, a (6, 6) array (see the module docstring)."""
+
+    def __init__(self, config: EstimatorConfig | None = None):
+        self.config = config or EstimatorConfig()
+        self._s = self.config.scales()
+
+    def initial_state(self) -> np.ndarray:
+        return np.zeros((6, 6))
+
+    def update(self, sums: np.ndarray, residual, u_cmd) -> np.ndarray:
+        """The sums after one more sample (a new array)."""
+        u = np.asarray(u_cmd, dtype=float) / self._s
+        r = np.asarray(residual, dtype=float) / self._s
+        new = np.stack([np.ones(6), u, u * u, r, u * r, r * r], axis=1)
+        return (1.0 - self.config.smoothing) * sums + new
+
+    def fits(self, sums: np.ndarray) -> Fits:
+        b = self.config.smoothing
+        n, su, suu, sr, sur, srr = sums.T
+        n_ = np.maximum(n, _TINY)
+        # loss of effectiveness: r = a u, a in [-1, 0]
+        a = np.where(suu > _TINY, sur / np.maximum(suu, _TINY), 0.0)
+        a = np.clip(a, -1.0, 0.0)
+        e_l = srr - 2.0 * a * sur + a * a * suu
+        d_l = a * a * suu
+        # offset: r = Delta
+        dl = sr / n_
+        e_o = srr - sr * sr / n_
+        d_o = sr * sr / n_
+        # stuck at c: w = u + r = c
+        sw = su + sr
+        sww = suu + 2.0 * sur + srr
+        c = sw / n_
+        e_h = sww - sw * sw / n_
+        d_h = n * c * c - 2.0 * c * su + suu
+        E = b * np.maximum(np.stack([srr, e_l, e_o, e_h]), 0.0)
+        D = b * np.maximum(np.stack([np.zeros(6), d_l, d_o, d_h]), 0.0)
+        return Fits(E=E, D=D, a=a, delta=dl * self._s, held=c * self._s)
+
+    def distinct(self, D):
+        """g(D): 0 where a hypothesis cannot be told from normal, towards 1 where it clearly can."""
+        return 1.0 - np.exp(-np.asarray(D) / self.config.distinct)
+
+    def degrees(self, fits: Fits) -> np.ndarray:
+        """(4, 6) matching degrees of the hypotheses of each actuator, the largest 1."""
+        cfg = self.config
+        prior = np.array([1.0, cfg.prior, cfg.prior, cfg.stuck_prior])[:, None]
+        g = self.distinct(fits.D)
+        g[NORMAL] = 1.0
+        e = fits.E - fits.E.min(axis=0)
+        deg = prior * g * np.exp(-0.5 * e)
+        return deg / deg.max(axis=0)
+
+    def estimate(self, sums: np.ndarray, fits: Fits | None = None) -> FaultEstimate:
+        """The per-actuator estimate (kind, sigma, Delta, stuck flag, confidence)."""
+        f = fits if fits is not None else self.fits(sums)
+        deg = self.degrees(f)
+        kind = np.argmax(deg, axis=0)
+        conf = deg[kind, np.arange(6)] / deg.sum(axis=0)
+        g = self.distinct(f.D)
+        sigma = np.ones(6)
+        delta = np.zeros(6)
+        loe, off, stk = kind == LOE, kind == OFFSET, kind == STUCK
+        sigma[loe] = 1.0 + g[LOE][loe] * f.a[loe]
+        delta[off] = g[OFFSET][off] * f.delta[off]
+        sigma[stk] = 0.0
+        delta[stk] = f.held[stk]
+        return FaultEstimate(kind=tuple(int(k) for k in kind), sigma=tuple(sigma), delta=tuple(delta),
+                             stuck=tuple(bool(s) for s in stk), confidence=tuple(conf))

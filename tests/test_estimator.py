@@ -1,0 +1,118 @@
+"""The per-actuator fault estimator against known answers, on residual sequences made exactly."""
+
+import numpy as np
+import pytest
+
+from mmftc.faults import ESTIMATE_KINDS, fault_kinds, kind_matches
+from mmftc.recognizer.estimator import LOE, NORMAL, OFFSET, STUCK, FaultEstimator
+
+Ts = 0.05
+NOMINAL = np.array([0.02, 0.002, 200.0, 220.0, 180.0, 210.0])
+SWING = np.array([0.02, 0.002, 150.0, 150.0, 150.0, 150.0])
+
+
+def command(k):
+    """A sine-steer-like command: every actuator swings at 0.5 Hz about its nominal value."""
+    return NOMINAL + SWING * np.sin(2 * np.pi * 0.5 * k * Ts)
+
+
+def run(deliver, n, noise=0.0, seed=0):
+    """The estimates after each of n samples; ``deliver(k, u)`` is what the actuators deliver."""
+    rng = np.random.default_rng(seed)
+    est = FaultEstimator()
+    sums = est.initial_state()
+    out = []
+    scale = est.config.scales()
+    for k in range(n):
+        u = command(k)
+        r = deliver(k, u) - u + noise * scale * rng.standard_normal(6)
+        sums = est.update(sums, r, u)
+        out.append(est.estimate(sums))
+    return out
+
+
+def test_a_constant_loss_of_effectiveness_on_one_motor_is_recovered_within_half_a_second():
+    sigma = np.ones(6)
+    sigma[3] = 0.3
+    ests = run(lambda k, u: sigma * u, 10)          # 10 samples = 0.5 s
+    e = ests[-1]
+    assert ESTIMATE_KINDS[e.kind[3]] == "loss_of_effectiveness"
+    assert abs(e.sigma[3] - 0.3) <= 0.02 * 0.3
+    assert e.faulty == (3,)
+    assert all(s == 1.0 for i, s in enumerate(e.sigma) if i != 3)
+
+
+def test_a_stuck_actuator_is_flagged_within_0_3_s():
+    held = 260.0
+    onset = 20
+
+    def deliver(k, u):
+        w = u.copy()
+        if k >= onset:
+            w[4] = held
+        return w
+    ests = run(deliver, onset + 6)                  # 6 samples = 0.3 s
+    assert not any(any(e.stuck) for e in ests[:onset])
+    e = ests[-1]
+    assert e.stuck[4] and ESTIMATE_KINDS[e.kind[4]] == "stuck"
+    assert abs(e.delta[4] - held) < 0.01 * held and e.sigma[4] == 0.0
+    assert e.faulty == (4,)
+
+
+def test_an_offset_is_read_as_an_offset_and_ends_when_it_ends():
+    def deliver(k, u):
+        w = u.copy()
+        if 10 <= k < 40:
+            w[0] += np.radians(0.6)
+        return w
+    ests = run(deliver, 60)
+    assert ESTIMATE_KINDS[ests[39].kind[0]] == "offset"
+    assert abs(ests[39].delta[0] - np.radians(0.6)) < 0.02 * np.radians(0.6)
+    assert ests[59].faulty == ()                    # forgotten within 20 samples of its end
+
+
+def test_no_fault_is_flagged_in_20_s_of_fault_free_driving():
+    """Healthy actuators with residual noise of half the scale (the no-fault model mismatch)."""
+    ests = run(lambda k, u: u, 400, noise=0.5)
+    assert all(e.faulty == () for e in ests)
+
+
+def test_a_command_near_zero_cannot_tell_loss_of_effectiveness_and_says_so():
+    """An actuator asked for (almost) nothing delivers (almost) nothing either way."""
+    est = FaultEstimator()
+    sums = est.initial_state()
+    for k in range(40):
+        u = np.array([1e-5, 0, 0.5, 0, 0, 0])
+        sums = est.update(sums, 0.5 * u - u, u)     # sigma = 0.5 on every actuator
+    e = est.estimate(sums)
+    assert e.faulty == () and e.sigma == (1.0,) * 6
+    fits = est.fits(sums)
+    assert np.all(est.distinct(fits.D[LOE]) < 0.01)
+
+
+def test_degrees_and_kinds_are_consistent():
+    est = FaultEstimator()
+    sums = est.initial_state()
+    rng = np.random.default_rng(3)
+    for _ in range(30):
+        u = rng.uniform(-300, 300, 6)
+        sums = est.update(sums, rng.normal(0, 50, 6), u)
+    deg = est.degrees(est.fits(sums))
+    assert deg.shape == (4, 6) and np.allclose(deg.max(axis=0), 1.0) and np.all(deg >= 0)
+    assert (NORMAL, LOE, OFFSET, STUCK) == (0, 1, 2, 3)
+
+
+@pytest.mark.parametrize("sigma,delta,kinds", [
+    ((1, 1, 1, 1, 1, 1), (0,) * 6, (0,) * 6),
+    ((1, 1, 0.3, 1, 1, 1), (0,) * 6, (0, 0, 1, 0, 0, 0)),
+    ((1, 1, 1, 1, 1, 1), (0.01, 0, 0, 0, 0, 0), (2, 0, 0, 0, 0, 0)),
+    ((1, 1, 1, 0, 1, 1), (0, 0, 0, 250.0, 0, 0), (0, 0, 0, 3, 0, 0)),
+    ((0, 1, 1, 1, 1, 1), (0,) * 6, (1, 0, 0, 0, 0, 0)),
+])
+def test_true_fault_kinds(sigma, delta, kinds):
+    assert fault_kinds(sigma, delta) == kinds
+
+
+def test_a_dead_actuator_is_both_loss_of_effectiveness_and_stuck_at_zero():
+    assert kind_matches(1, 0.0, 0.0, 3) and kind_matches(1, 0.0, 0.0, 1)
+    assert not kind_matches(1, 0.3, 0.0, 3)
