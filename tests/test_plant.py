@@ -117,8 +117,8 @@ def test_lower_friction_lowers_the_lateral_limit(vehicle):
 
 def test_compiled_plant_is_the_numpy_reference(vehicle):
     """fastplant.py evaluates the same equations as the numpy reference: same trajectory to round-off."""
-    from mmftc.vehicle import fastplant
-    if not fastplant.AVAILABLE:
+    from mmftc._jit import AVAILABLE
+    if not AVAILABLE:
         pytest.skip("numba not installed")
     fast = Plant(vehicle, PlantConfig(compiled=True))
     ref = Plant(vehicle, PlantConfig(compiled=False))

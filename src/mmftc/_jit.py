@@ -1,10 +1,24 @@
-"""numba's ``njit`` for the compiled paths, or a no-op where numba is missing.
+"""numba's ``njit`` for the compiled paths, or a no-op where numba is missing; and the one switch
+that selects the compiled paths or the numpy reference for the whole stack.
 
 numba is a dependency, but every compiled function has a numpy reference and the package must
-import (and run, slowly) without it; ``AVAILABLE`` says which one runs.
+import (and run, slowly) without it; ``AVAILABLE`` says whether numba is there.
+
+The switch (the one place that decides, :func:`use_compiled`):
+
+* default: compiled when numba is available; the environment variable ``MMFTC_COMPILED=0``
+  (read at import) makes the numpy reference the default;
+* ``set_compiled(False)`` sets it for the process (``set_compiled(None)``: back to the
+  default); used as ``with set_compiled(False): ...`` it is restored on exit;
+* objects (``Plant``, ``ControllerBank``) read it when they are built and keep their choice;
+  functions (``zoh_integral``, ``axle_slip_angle``) read it at each call.  Their old
+  ``compiled=`` arguments and config fields remain for callers that pin one path (equivalence
+  tests, the benchmark's numpy figure): ``None`` (the default) means the switch.
 """
 
 from __future__ import annotations
+
+import os
 
 try:
     from numba import njit
@@ -18,4 +32,35 @@ except ImportError:  # pragma: no cover
             return a[0]
         return lambda f: f
 
-__all__ = ["AVAILABLE", "njit"]
+
+def _env_default() -> bool:
+    return os.environ.get("MMFTC_COMPILED", "1").strip().lower() not in ("0", "false", "no", "off")
+
+
+_DEFAULT = _env_default()
+_state = [_DEFAULT]
+
+
+def use_compiled(choice: bool | None = None) -> bool:
+    """True when the compiled path runs: numba is available and ``choice`` (None: the switch) is on."""
+    return AVAILABLE and bool(_state[0] if choice is None else choice)
+
+
+class set_compiled:
+    """Set the switch (``None``: the default, i.e. numba available and ``MMFTC_COMPILED`` not 0).
+
+    Takes effect at once; as a context manager the previous value comes back on exit.
+    """
+
+    def __init__(self, flag: bool | None):
+        self.previous = _state[0]
+        _state[0] = _DEFAULT if flag is None else bool(flag)
+
+    def __enter__(self) -> "set_compiled":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        _state[0] = self.previous
+
+
+__all__ = ["AVAILABLE", "njit", "set_compiled", "use_compiled"]

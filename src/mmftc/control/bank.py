@@ -15,12 +15,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from mmftc._jit import use_compiled
 from mmftc.control.lqr_mpc import (LQRMPC, STATUS_OK, LQRDesign, MPCConfig, MPCResult, StepModel,
                                    design_lqr, predict_free, step_model)
 from mmftc.control.observer import ObserverConfig, StuckFaultObserver
 from mmftc.control.scaling import Scaling
 from mmftc.faults import TYPICAL_MODES, TypicalMode
 from mmftc.params import Vehicle
+from mmftc.vehicle import kernels
 from mmftc.vehicle.model import S_STEER, ModelParams, kinematic_steer
 from mmftc.vehicle.plant import quasi_static_loads
 
@@ -34,10 +36,13 @@ class BankConfig:
     stiffness: str = "secant"
     """'secant': eqs. (4), (6) with the Magic Formula's F(x)/x at the measured slips, so the model's
     forces are right at the operating point; 'origin': the slopes at zero slip."""
-    compiled: bool = True
-    """Assemble every mode's QP in one numba-compiled call and skip the solver where the
-    unconstrained optimum is feasible (``fastqp.py``); False: each mode's ``LQRMPC.solve``, the
-    numpy reference (the same commands to round-off, tested)."""
+    compiled: bool | None = None
+    """None (the default): the global switch ``mmftc._jit.use_compiled()`` decides; True/False pins
+    one path (read when the bank is built).  Compiled: the linearisation in one call
+    (``kernels.linearise``) and every mode's QP assembled in one call, the solver skipped where
+    the unconstrained optimum is feasible (``fastqp.py``); reference: numpy throughout
+    (``step_model`` with scipy's ZOH, each mode's ``LQRMPC.solve``), the same commands to
+    round-off (tested)."""
 
     def __post_init__(self) -> None:
         if self.stiffness not in ("secant", "origin"):
@@ -76,8 +81,9 @@ class ControllerBank:
         self.observer = StuckFaultObserver(self.scaling, vehicle.limits.u_max, self.config.observer)
         self._designs: dict[tuple, LQRDesign] = {}
         self._static_mp: dict[float, ModelParams] = {}
+        self._compiled = use_compiled(self.config.compiled)
         from mmftc.control import fastqp
-        self._fast = fastqp if (self.config.compiled and fastqp.AVAILABLE) else None
+        self._fast = fastqp if self._compiled else None
         self._fast_ws: dict[int, object] = {}
         self._fast_stack: dict[tuple, tuple] = {}
         self._Fd = np.ascontiguousarray(np.diag(self.config.mpc.Fm))
@@ -85,9 +91,8 @@ class ControllerBank:
         self._k = {n: k0[n] for n in ("sx", "su", "q", "umax", "step")}
         self._k.update(lims6=np.ascontiguousarray(k0["lims"][:6]), slack_q=float(self.config.mpc.slack_quadratic),
                        slack_l=float(self.config.mpc.slack_linear))
-        from mmftc.control import fastlin
-        self._lin = fastlin if self._fast is not None else None
-        self._lin_p = fastlin.pack(vehicle) if self._lin is not None else None
+        self._lin = kernels if self._compiled else None
+        self._lin_p = kernels.pack(vehicle) if self._compiled else None
 
     # ------------------------------------------------------------------
     def design(self, mode: int, v: float, mu: float) -> LQRDesign:
@@ -98,7 +103,7 @@ class ControllerBank:
         d = self._designs.get(key)
         if d is None:
             mp = self._static(mu)
-            m = step_model(np.zeros(8), v_grid, mp, self.Ts)
+            m = step_model(np.zeros(8), v_grid, mp, self.Ts, self._compiled)
             d = design_lqr(m, self.controllers[mode].sigma, self.scaling, mp, self.config.mpc)
             self._designs[key] = d
         return d
@@ -112,7 +117,7 @@ class ControllerBank:
 
     def prepare(self, obs) -> StepContext:
         """Linearise at the measured state; take it and the reference into xi coordinates.
-        (Compiled, ``fastlin.py``, when ``BankConfig.compiled``: then ``StepContext.mp`` is None.)"""
+        (Compiled, ``kernels.linearise``, on the compiled path: then ``StepContext.mp`` is None.)"""
         x = np.asarray(obs.x, dtype=float)
         if self._lin is not None:
             ref = np.asarray(obs.ref, dtype=float)
@@ -130,7 +135,7 @@ class ControllerBank:
         else:
             mp = ModelParams.from_vehicle(self.vehicle, mu=obs.mu, Fz=fz,
                                           x_operating=x if self.config.stiffness == "secant" else None)
-        m = step_model(x, obs.v, mp, self.Ts)
+        m = step_model(x, obs.v, mp, self.Ts, False)
         steer = kinematic_steer(x, obs.v, mp)
         xi0 = x - S_STEER @ steer
         ref = np.asarray(obs.ref, dtype=float)

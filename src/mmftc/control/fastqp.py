@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mmftc._jit import AVAILABLE, njit
+from mmftc._jit import njit
 
 INF = 1e30
 

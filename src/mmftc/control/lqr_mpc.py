@@ -45,7 +45,7 @@ from scipy.linalg import null_space, solve_discrete_are
 from mmftc.control.base import Status
 from mmftc.control.scaling import Scaling
 from mmftc.params import Vehicle
-from mmftc.vehicle.model import S_STEER, ModelParams, derivatives, jacobians, zoh_integral
+from mmftc.vehicle.model import S_STEER, ModelParams, linearise_discretise
 
 STATUS_OK, STATUS_FALLBACK, STATUS_INVALID_INPUT = Status.OK, Status.FALLBACK, Status.INVALID_INPUT
 
@@ -123,14 +123,11 @@ class StepModel:
     v: float
 
 
-def step_model(x, v: float, mp: ModelParams, Ts: float) -> StepModel:
-    """Linearise the control-oriented model at state x (it is affine in u) and discretise (ZOH)."""
-    x = np.asarray(x, dtype=float)
-    A, B = jacobians(x, np.zeros(6), v, mp)
-    c = derivatives(x, np.zeros(6), v, mp) - A @ x
-    Phi, G0 = zoh_integral(A, Ts)
-    B_xi = Phi @ S_STEER - S_STEER + G0 @ B
-    return StepModel(Phi=Phi, B_xi=B_xi, g=G0 @ c, v=float(v))
+def step_model(x, v: float, mp: ModelParams, Ts: float, compiled: bool | None = None) -> StepModel:
+    """Linearise the control-oriented model at state x (it is affine in u) and discretise (ZOH):
+    ``model.linearise_discretise`` at u = 0 (``compiled``: its ZOH, None the global switch)."""
+    Phi, B_xi, g = linearise_discretise(x, np.zeros(6), v, mp, Ts, compiled)
+    return StepModel(Phi=Phi, B_xi=B_xi, g=g, v=float(v))
 
 
 def invariant_rows(v: float, mp: ModelParams) -> np.ndarray:

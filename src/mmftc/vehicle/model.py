@@ -29,9 +29,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
-from mmftc._jit import AVAILABLE as JIT
-from mmftc._jit import njit
+from mmftc._jit import use_compiled
 from mmftc.params import G, Vehicle
+from mmftc.vehicle import kernels
 from mmftc.vehicle.tyre import secant_stiffness, slip_stiffness
 
 N_X = 8
@@ -171,51 +171,38 @@ def jacobians(x, u, v, mp: ModelParams):
     return A, B
 
 
-@njit(cache=True)
-def _zoh_series(A, Ts):
-    """(Phi, Gamma0) by scaling and squaring: the Taylor series of Gamma0 over h = Ts / 2^s with
-    ||A h||_1 <= 1/2 (16 terms: truncation below 1e-19), then Gamma(2h) = (I + Phi(h)) Gamma(h),
-    Phi(2h) = Phi(h)^2."""
-    n = A.shape[0]
-    norm = 0.0
-    for j in range(n):
-        c = 0.0
-        for i in range(n):
-            c += abs(A[i, j])
-        norm = max(norm, c)
-    s = 0
-    while norm * Ts / 2.0 ** s > 0.5:
-        s += 1
-    h = Ts / 2.0 ** s
-    Ah = A * h
-    eye = np.eye(n)
-    term = eye.copy()
-    G = eye.copy()
-    for k in range(1, 17):
-        term = term @ Ah / (k + 1.0)
-        G += term
-    G *= h
-    Phi = eye + A @ G
-    for _ in range(s):
-        G = G + Phi @ G
-        Phi = Phi @ Phi
-    return Phi, G
-
-
-def zoh_integral(A, Ts: float, compiled: bool = True):
+def zoh_integral(A, Ts: float, compiled: bool | None = None):
     """(Phi, Gamma0) = (e^{A Ts}, integral_0^Ts e^{A t} dt).
 
-    Compiled (numba, the default when available): scaling and squaring of the series, ~20x
-    faster than scipy on 8 x 8; otherwise (and as the reference, ``compiled=False``) scipy's
-    ``expm`` of the augmented matrix [[A Ts, I Ts], [0, 0]].  They agree to 1e-13 (tested)."""
-    if compiled and JIT:
-        return _zoh_series(np.ascontiguousarray(A, dtype=np.float64), float(Ts))
+    The numpy reference: scipy's ``expm`` of the augmented matrix [[A Ts, I Ts], [0, 0]].  On the
+    compiled path (``mmftc._jit.use_compiled(compiled)``; ``compiled=None``: the global switch)
+    ``kernels.zoh``, scaling and squaring of the series, ~20x faster on 8 x 8; they agree to
+    1e-13 (tested)."""
+    if use_compiled(compiled):
+        return kernels.zoh(np.ascontiguousarray(A, dtype=np.float64), float(Ts))
     n = A.shape[0]
     M = np.zeros((2 * n, 2 * n))
     M[:n, :n] = A * Ts
     M[:n, n:] = np.eye(n) * Ts
     E = expm(M)
-    return E[:n, :n], E[:n, n:]
+    return np.ascontiguousarray(E[:n, :n]), np.ascontiguousarray(E[:n, n:])
+
+
+def linearise_discretise(x, u, v, mp: ModelParams, Ts: float, compiled: bool | None = None):
+    """Linearise the model at ``(x, u)`` and integrate the linearised model exactly over Ts (ZOH).
+
+    Returns ``(Phi, B_xi, g)`` of ``xi(k+1) = Phi xi(k) + B_xi w(k) + g`` in the steer-free
+    coordinates ``xi = x - S u`` (``Phi = e^{A Ts}``, ``B_xi = Phi S - S + Gamma0 B``,
+    ``g = Gamma0 c`` with ``c = f(x, u) - A x - B u``).  ``discrete_linear`` and
+    ``lqr_mpc.step_model`` are built on it; ``compiled`` selects the ZOH (see
+    :func:`zoh_integral`).
+    """
+    x = np.asarray(x, dtype=float)
+    u = np.asarray(u, dtype=float)
+    A, B = jacobians(x, u, v, mp)
+    c = derivatives(x, u, v, mp) - A @ x - B @ u
+    Phi, G0 = zoh_integral(A, Ts, compiled)
+    return Phi, Phi @ S_STEER - S_STEER + G0 @ B, G0 @ c
 
 
 def discrete_linear(x0, u0, u_prev, v, mp: ModelParams, Ts: float, method: str = "zoh"):
@@ -235,11 +222,8 @@ def discrete_linear(x0, u0, u_prev, v, mp: ModelParams, Ts: float, method: str =
         c = derivatives(x0, u0, v, mp) - A @ x0 - B @ u0
         return np.eye(N_X) + Ts * A, Ts * B + S_STEER, Ts * c - S_STEER @ u_prev
     if method == "zoh":
-        xt = x0 + S_STEER @ (u0 - u_prev)
-        A, B = jacobians(xt, u0, v, mp)
-        c = derivatives(xt, u0, v, mp) - A @ xt - B @ u0
-        Phi, G0 = zoh_integral(A, Ts)
-        return Phi, Phi @ S_STEER + G0 @ B, G0 @ c - Phi @ S_STEER @ u_prev
+        Phi, B_xi, g = linearise_discretise(x0 + S_STEER @ (u0 - u_prev), u0, v, mp, Ts)
+        return Phi, B_xi + S_STEER, g - Phi @ S_STEER @ u_prev
     raise ValueError(f"method = {method!r} is not allowed: must be 'zoh' or 'euler'")
 
 
@@ -269,5 +253,5 @@ def lateral_acceleration(x, v, mp: ModelParams):
     return (mp.C_af * x[..., 2] + mp.C_ar * x[..., 3]) / mp.m
 
 
-__all__ = ["ModelParams", "derivatives", "jacobians", "discrete_linear", "predict",
+__all__ = ["ModelParams", "derivatives", "jacobians", "discrete_linear", "linearise_discretise", "predict",
            "zoh_integral", "S_STEER", "N_X", "N_U", "G"]

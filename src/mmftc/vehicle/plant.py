@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mmftc._jit import use_compiled
 from mmftc.params import G, Vehicle, VehicleParams
 from mmftc.vehicle.tyre import combined_forces, slip_stiffness
 
@@ -59,9 +60,10 @@ class PlantConfig:
     """Largest |lambda h| allowed for the fastest wheel-spin mode (RK4 is stable up to 2.78)."""
     max_substeps: int = 2000
     """Hard cap on substeps per control period."""
-    compiled: bool = True
-    """Integrate with the numba-compiled equations (``fastplant.py``: the same model, ~60x faster);
-    False, or numba missing, uses the numpy reference here."""
+    compiled: bool | None = None
+    """None (the default): the global switch ``mmftc._jit.use_compiled()`` decides whether to
+    integrate with the numba-compiled equations (``fastplant.py``: the same model, ~60x faster)
+    or the numpy reference here; True/False pins one path (read when the plant is built)."""
 
     def __post_init__(self) -> None:
         if not (isinstance(self.substeps, int) and self.substeps >= 1):
@@ -130,9 +132,11 @@ class Plant:
         self._det = b.m * b.Ix - (ms * hs) ** 2
         # largest slip stiffness of any wheel (at twice the largest static load), for the substep bound
         self._k_max = float(slip_stiffness(vehicle.tyre.longitudinal, 2.0 * self._fz_static.max(), 1.5))
-        from mmftc.vehicle import fastplant
-        self._fast = fastplant if (self.config.compiled and fastplant.AVAILABLE) else None
-        self._packed = fastplant.pack(vehicle, self.config.v_min) if self._fast else None
+        self._fast = self._packed = None
+        if use_compiled(self.config.compiled):
+            from mmftc.vehicle import fastplant, kernels
+            self._fast = fastplant
+            self._packed = kernels.pack(vehicle, self.config.v_min)
 
     # ------------------------------------------------------------------
     def initial_state(self, speed: float, heading: float = 0.0) -> np.ndarray:
@@ -217,7 +221,7 @@ class Plant:
 
     def accelerations(self, s, u, mu):
         """CG acceleration (ax, ay) in the body frame, m/s², from the current state and input
-        (for one vehicle, by the compiled equations when ``config.compiled``)."""
+        (for one vehicle, by the compiled equations on the compiled path)."""
         s = np.asarray(s, dtype=float)
         if self._fast is not None and s.ndim == 1:
             ds = np.empty(14)

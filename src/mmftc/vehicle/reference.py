@@ -23,9 +23,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mmftc._jit import AVAILABLE as JIT
-from mmftc._jit import njit
+from mmftc._jit import use_compiled
 from mmftc.params import G, TyreParams, Vehicle, VehicleParams
+from mmftc.vehicle import kernels
 from mmftc.vehicle.model import ModelParams
 from mmftc.vehicle.plant import quasi_static_loads
 from mmftc.vehicle.tyre import magic_formula, magic_formula_slope, peak_slip, slip_stiffness
@@ -82,63 +82,24 @@ def speed_hold_torques(v: float, v_ref: float, vehicle: Vehicle, gain: float = 1
     return np.clip(t, -lim, lim)
 
 
-@njit(cache=True)
-def _mf_force_slope(a, fz, mu, B0, C, D, E, pK1, pK2, pK3, Fz0):
-    """Pure lateral force and its slope at slip angle a (magic_formula, magic_formula_slope)."""
-    fz = max(fz, 0.0)
-    dfz = (fz - Fz0) / Fz0
-    B = max((pK1 + pK2 * dfz) * np.exp(pK3 * dfz) / (C * D), 0.05 * B0)
-    bx = B * a
-    arg = bx - E * (bx - np.arctan(bx))
-    f = mu * fz * np.sin(C * np.arctan(arg))
-    darg = B * (1.0 - E + E / (1.0 + bx * bx))
-    df = mu * fz * C * np.cos(C * np.arctan(arg)) * darg / (1.0 + arg * arg)
-    return f, df, B
-
-
-@njit(cache=True)
-def _axle_slip_angle_compiled(force, fz1, fz2, mu, B0, C, D, E, pK1, pK2, pK3, Fz0, peak0):
-    out = np.empty(force.shape[0])
-    for k in range(force.shape[0]):
-        target = abs(force[k])
-        a_pk = 1e300
-        c0 = 0.0
-        for fz in (fz1[k], fz2[k]):
-            dfz = (fz - Fz0) / Fz0     # peak_slip uses the load as it is
-            Bp = max((pK1 + pK2 * dfz) * np.exp(pK3 * dfz) / (C * D), 0.05 * B0)
-            a_pk = min(a_pk, peak0 * B0 / Bp)
-            _, _, Bc = _mf_force_slope(0.0, fz, mu[k], B0, C, D, E, pK1, pK2, pK3, Fz0)
-            c0 += Bc * C * mu[k] * max(fz, 0.0)
-        a = min(target / max(c0, 1e-9), a_pk)
-        for _ in range(12):
-            f1, d1, _ = _mf_force_slope(a, fz1[k], mu[k], B0, C, D, E, pK1, pK2, pK3, Fz0)
-            f2, d2, _ = _mf_force_slope(a, fz2[k], mu[k], B0, C, D, E, pK1, pK2, pK3, Fz0)
-            a_new = min(max(a - (f1 + f2 - target) / max(d1 + d2, 1e-9), 0.0), a_pk)
-            done = abs(a_new - a) <= 1e-15
-            a = a_new
-            if done:
-                break
-        out[k] = a if force[k] > 0 else (-a if force[k] < 0 else 0.0)
-    return out
-
-
-def axle_slip_angle(force, tyre: TyreParams, fz_pair, mu, compiled: bool = True):
+def axle_slip_angle(force, tyre: TyreParams, fz_pair, mu, compiled: bool | None = None):
     """The slip angle at which two tyres with loads ``fz_pair`` (..., 2) give ``force`` together.
 
     Inverts the pure lateral Magic Formula by Newton's method from the linear guess; on the
     concave rising branch the iterates approach from below.  Forces beyond the peak give the
-    peak slip angle.  ``compiled`` (default, with numba): the same iteration compiled,
-    element by element (it runs every control step; equal to the numpy path to 1e-15, tested).
+    peak slip angle.  On the compiled path (``mmftc._jit.use_compiled(compiled)``; None: the
+    global switch) ``kernels.axle_slip_angles`` runs the same iteration element by element (it
+    runs every control step; equal to the numpy path here to 1e-15, tested).
     """
     lat = tyre.lateral
-    if compiled and JIT:
-        f, f1, f2, m = np.broadcast_arrays(np.asarray(force, dtype=float), np.asarray(fz_pair, dtype=float)[..., 0],
-                                           np.asarray(fz_pair, dtype=float)[..., 1],
+    if use_compiled(compiled):
+        fz_pair = np.asarray(fz_pair, dtype=float)
+        f, f1, f2, m = np.broadcast_arrays(np.asarray(force, dtype=float), fz_pair[..., 0], fz_pair[..., 1],
                                            np.asarray(mu, dtype=float) * lat.D / tyre.mu)
-        out = _axle_slip_angle_compiled(np.ascontiguousarray(f).ravel(), np.ascontiguousarray(f1).ravel(),
-                                        np.ascontiguousarray(f2).ravel(), np.ascontiguousarray(m).ravel(),
-                                        lat.B, lat.C, lat.D, lat.E, lat.pK1, lat.pK2, lat.pK3, lat.Fz0,
-                                        lat.peak_slip)
+        out = np.empty(f.size)
+        kernels.axle_slip_angles(kernels.mf_block(lat), 0, np.ascontiguousarray(f).ravel(),
+                                 np.ascontiguousarray(f1).ravel(), np.ascontiguousarray(f2).ravel(),
+                                 np.ascontiguousarray(m).ravel(), out)
         return out.reshape(f.shape) if f.shape else np.float64(out[0])
     mu_lat = np.asarray(mu, dtype=float) * lat.D / tyre.mu
     fz = np.asarray(fz_pair, dtype=float)
