@@ -89,7 +89,7 @@ def test_compiled_zoh_equals_scipy_expm():
         x = rng.normal(0, 0.02, 8)
         A, _ = jacobians(x, np.zeros(6), v, mp)
         for Ts in (0.01, 0.05, 0.2):
-            P1, G1 = zoh_integral(A, Ts)
+            P1, G1 = zoh_integral(A, Ts, compiled=True)
             P2, G2 = zoh_integral(A, Ts, compiled=False)
             np.testing.assert_array_equal(P1, K.zoh(A, Ts)[0])
             np.testing.assert_allclose(P1, P2, rtol=1e-12, atol=1e-13)
@@ -256,15 +256,19 @@ def test_compiled_bank_equals_the_reference_at_horizon_2_soft_limits(active):
 # --- one switch ------------------------------------------------------------------------------
 def test_one_switch_selects_the_path_of_the_whole_stack():
     veh = vehicle_preset()
-    assert use_compiled()                                  # the default, numba being there
+    default = _jit._env_default()                          # compiled unless MMFTC_COMPILED=0
+    assert use_compiled() == default
     with set_compiled(False):
         assert not use_compiled() and use_compiled(True)
         assert Plant(veh)._fast is None and ControllerBank(veh, 0.05)._fast is None
         with set_compiled(True):
             assert Plant(veh)._fast is not None
         assert not use_compiled()
-    assert use_compiled()
-    assert Plant(veh)._fast is not None and ControllerBank(veh, 0.05)._lin is K
+    assert use_compiled() == default
+    with set_compiled(None):
+        assert use_compiled() == default
+    with set_compiled(True):
+        assert Plant(veh)._fast is not None and ControllerBank(veh, 0.05)._lin is K
     assert Plant(veh, PlantConfig(compiled=False))._fast is None      # a config may pin one path
     env = dict(os.environ, MMFTC_COMPILED="0")
     out = subprocess.run([sys.executable, "-c", "from mmftc._jit import use_compiled; print(use_compiled())"],
@@ -296,4 +300,4 @@ def test_nothing_compiled_runs_on_the_reference_path(monkeypatch):
         reference(0.05, 20.0, 20.0, 1.0, mp, veh.body, tyre=veh.tyre)
         zoh_integral(jacobians(np.zeros(8), np.zeros(6), 20.0, mp)[0], 0.05)
     with pytest.raises(AssertionError, match="compiled kernel"):
-        zoh_integral(np.eye(8), 0.05)                          # the compiled path would
+        zoh_integral(np.eye(8), 0.05, compiled=True)           # the compiled path would
