@@ -143,3 +143,19 @@ def test_the_checker_sees_lazy_and_relative_imports():
     deps = imports_of("mmftc.control.virtual", src)
     assert deps == {"mmftc.sim.loop", "mmftc.control.lqr_mpc", "mmftc.faults", "mmftc.control"}
     assert layer("mmftc.sim.loop") > layer("mmftc.control.virtual")
+
+
+def private_imports(mod: str, source: str | None = None) -> list[str]:
+    """``from X import _name`` of another module's private name (the private modules
+    ``mmftc._jit`` and ``mmftc._version`` hold public names)."""
+    path = MODULES.get(mod, SRC / "__virtual__.py")
+    tree = ast.parse(path.read_text() if source is None else source, str(path))
+    return [f"{node.module}.{a.name}" for node in ast.walk(tree)
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("mmftc")
+            for a in node.names if a.name.startswith("_") and a.name != "__version__"]
+
+
+def test_no_module_imports_another_modules_private_names():
+    bad = [f"{m} imports {n}" for m in sorted(MODULES) for n in private_imports(m)]
+    assert not bad, "private names imported across modules:\n" + "\n".join(bad)
+    assert private_imports("mmftc.x", "from mmftc.vehicle.model import _zoh\n") == ["mmftc.vehicle.model._zoh"]

@@ -10,6 +10,7 @@ Eng. 41:531, 2019) and a workbench around it.  The small public API:
 >>> metrics = mmftc.compute_metrics(traj)
 """
 
+from mmftc._jit import set_compiled, use_compiled  # noqa: E402
 from mmftc._version import __version__  # noqa: E402
 
 from mmftc.control.base import Command, Controller, Observation, Status  # noqa: E402
@@ -28,7 +29,7 @@ from mmftc.vehicle.plant import Plant, PlantConfig  # noqa: E402
 from mmftc.vehicle.reference import ReferenceConfig, reference  # noqa: E402
 
 __all__ = [
-    "__version__", "Command", "Controller", "Observation", "Status", "Param", "controller_names",
+    "__version__", "set_compiled", "use_compiled", "Command", "Controller", "Observation", "Status", "Param", "controller_names",
     "controller_params", "make_controller",
     "register_controller", "TYPICAL_MODES", "ActuatorFault", "FaultEvent", "FaultPlan",
     "FaultSchedule", "ModeSchedule", "loss_of_effectiveness", "offset", "stuck", "ActuatorLimits",

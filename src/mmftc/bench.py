@@ -324,8 +324,7 @@ def print_results(res: dict, json_path=None) -> None:
 
 
 def run_bench(repeat: int = 200, quick: bool = False) -> dict:
-    from mmftc.control.bank import BankConfig
-    from mmftc.control.mmftcs import MMFTCSController
+    from mmftc._jit import set_compiled
     from mmftc.control.registry import make_controller
     from mmftc.params import vehicle_preset
     from mmftc.sim.loop import simulate
@@ -346,10 +345,11 @@ def run_bench(repeat: int = 200, quick: bool = False) -> dict:
         by_h[str(h)] = _step_time(c, obs, max(repeat // 4, 10))
     res["mmftcs_step_us_by_horizon"] = by_h
     res["mmftcs_step_breakdown_us"] = step_breakdown(repeat)
-    ref_ctrl = MMFTCSController(sc.vehicle, sc.Ts, config=BankConfig(compiled=False))
-    ref_ctrl.step(obs)
-    ref_ctrl.restore(ctrl.snapshot())
-    res["mmftcs_step_us_numpy_reference"] = _step_time(ref_ctrl, obs, max(repeat // 4, 10))
+    with set_compiled(False):                      # the whole stack's numpy reference
+        ref_ctrl = make_controller("mmftcs", sc.vehicle, sc.Ts)
+        ref_ctrl.step(obs)
+        ref_ctrl.restore(ctrl.snapshot())
+        res["mmftcs_step_us_numpy_reference"] = _step_time(ref_ctrl, obs, max(repeat // 4, 10))
 
     try:
         res.update(recognizer_vs_skfuzzy(30 if quick else 100))

@@ -16,6 +16,8 @@ from typing import Any
 from mmftc.errors import UnknownNameError
 
 G = 9.81
+ROLLING_RESISTANCE_SPEED = 0.25
+"""Wheel-surface speed (m/s) over which rolling resistance builds up (tanh): smooth through standstill."""
 """Gravitational acceleration, m/s²."""
 
 ACTUATORS: tuple[str, ...] = ("delta_f", "delta_r", "T_fl", "T_fr", "T_rl", "T_rr")

@@ -29,6 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
+from mmftc._jit import use_compiled
+
 MF_KINDS = ("trimf", "trapmf", "gaussmf")
 _NPARAMS = {"trimf": 3, "trapmf": 4, "gaussmf": 2}
 
@@ -131,9 +133,10 @@ class FIS:
     imp_method: str = "min"
     agg_method: str = "max"
     defuzz_method: str = "centroid"
-    compiled: bool = field(default=True, compare=False)
+    compiled: bool | None = field(default=None, compare=False)
     """Evaluate with the numba-compiled loops of ``fastfis.py`` (the same arithmetic, tested
-    equal); False: the vectorised numpy code below, the reference."""
+    equal); False: the vectorised numpy code below, the reference; None: the package's one
+    switch (``mmftc._jit.use_compiled``)."""
     _cache: dict = field(default_factory=dict, compare=False, repr=False, init=False)
 
     def __post_init__(self) -> None:
@@ -212,10 +215,9 @@ class FIS:
             if bad.any():
                 raise ValueError(f"input {var.name!r} is not finite ({X[bad, j][0]!r}): a fuzzy system needs finite inputs")
         B = X.shape[0]
-        if self.compiled:
+        if use_compiled(self.compiled):
             from mmftc.recognizer import fastfis
-            if fastfis.AVAILABLE:
-                return self._evaluate_compiled(fastfis, X, single)
+            return self._evaluate_compiled(fastfis, X, single)
         ante, cons, w, conn = self._tables()
         # antecedent degrees (B, R)
         n_r = len(self.rules)

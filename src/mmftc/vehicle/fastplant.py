@@ -15,10 +15,9 @@ import math
 import numpy as np
 
 from mmftc._jit import njit
-from mmftc.params import G
+from mmftc.params import ROLLING_RESISTANCE_SPEED, G
 from mmftc.vehicle.kernels import (P_CDA, P_CROLL, P_FRR, P_HS, P_IX, P_IZ, P_J, P_KROLL, P_LF, P_LR, P_M, P_MS,
                                    P_R, P_RHO_AIR, P_TAU, P_TRACK, P_VMIN, combined_forces, wheel_load)
-from mmftc.vehicle.plant import _RR_SPEED
 
 
 @njit(cache=True)
@@ -55,7 +54,7 @@ def derivatives(s, u, mu, p, ds):
         fx_sum += fxb
         fy_sum += fyb
         mz += xi * fyb - yi * fxb
-        rres = fr * fz * math.tanh(s[8 + i] * r / _RR_SPEED)
+        rres = fr * fz * math.tanh(s[8 + i] * r / ROLLING_RESISTANCE_SPEED)
         ds[8 + i] = (u[2 + i] - r * (fxw + rres)) / J
     drag = 0.5 * rho * cda * vx * abs(vx)
     ax = (fx_sum - drag) / m

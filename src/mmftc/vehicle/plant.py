@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mmftc._jit import use_compiled
-from mmftc.params import G, Vehicle, VehicleParams
+from mmftc.params import G, ROLLING_RESISTANCE_SPEED, Vehicle, VehicleParams
 from mmftc.vehicle.tyre import combined_forces, slip_stiffness
 
 PLANT_STATE_NAMES: tuple[str, ...] = (
@@ -44,7 +44,6 @@ IX, IY, IPSI, IVX, IVY, IGAMMA, IPHI, IPHID = range(8)
 IW = slice(8, 12)
 IAX, IAY = 12, 13
 
-_RR_SPEED = 0.25
 """Speed scale of the tanh that makes rolling resistance smooth through standstill, m/s."""
 
 
@@ -201,7 +200,7 @@ class Plant:
         phi_dd = (msh * rhs_y + b.m * rhs_r) / self._det
         ay = vy_dot + vx * gam                          # CG acceleration, body y
 
-        rr = b.rolling_resistance * f["Fz"] * np.tanh(w * b.r / _RR_SPEED)
+        rr = b.rolling_resistance * f["Fz"] * np.tanh(w * b.r / ROLLING_RESISTANCE_SPEED)
         w_dot = (u[..., 2:6] - b.r * (f["Fxw"] + rr)) / b.J
 
         ds = np.empty(np.broadcast_shapes(s.shape, u.shape[:-1] + (1,)))
