@@ -64,6 +64,11 @@ class StepContext:
     mu: float
 
 
+SIGMA_STEP = 0.02
+"""Resolution of the effectiveness a design is made for when the magnitudes are estimated: the
+Riccati schedule is cached per mode, grid speed, road friction and sigma rounded to this step."""
+
+
 class ControllerBank:
     def __init__(self, vehicle: Vehicle, Ts: float, config: BankConfig | None = None,
                  modes: dict[int, TypicalMode] | None = None):
@@ -95,16 +100,22 @@ class ControllerBank:
         self._lin_p = kernels.pack(vehicle) if self._compiled else None
 
     # ------------------------------------------------------------------
-    def design(self, mode: int, v: float, mu: float) -> LQRDesign:
-        """The mode's LQR at grid speed nearest v (cached)."""
+    def design(self, mode: int, v: float, mu: float, sigma=None) -> LQRDesign:
+        """The mode's LQR at grid speed nearest v (cached); ``sigma``: design for these
+        effectivenesses instead of the mode's own (rounded to ``SIGMA_STEP`` for the cache)."""
         step = self.config.mpc.speed_step
         v_grid = max(round(v / step) * step, step)
-        key = (mode, v_grid, round(mu, 3))
+        if sigma is None:
+            key = (mode, v_grid, round(mu, 3))
+            sig = self.controllers[mode].sigma
+        else:
+            sig = tuple(max(round(float(s) / SIGMA_STEP) * SIGMA_STEP, self.config.mpc.min_sigma) for s in sigma)
+            key = (sig, v_grid, round(mu, 3))
         d = self._designs.get(key)
         if d is None:
             mp = self._static(mu)
             m = step_model(np.zeros(8), v_grid, mp, self.Ts, self._compiled)
-            d = design_lqr(m, self.controllers[mode].sigma, self.scaling, mp, self.config.mpc)
+            d = design_lqr(m, sig, self.scaling, mp, self.config.mpc)
             self._designs[key] = d
         return d
 
@@ -146,18 +157,24 @@ class ControllerBank:
         return StepContext(model=m, mp=mp, xi0=xi0, xi_ref=xi_ref, ref=ref, steer_now=steer[:2],
                            v=float(obs.v), mu=float(obs.mu))
 
-    def solve(self, ctx: StepContext, modes: Iterable[int], delta_hat) -> dict[int, MPCResult]:
+    def solve(self, ctx: StepContext, modes: Iterable[int], delta_hat, magnitudes=None) -> dict[int, MPCResult]:
+        """Each named mode's LQR-MPC command.  ``magnitudes``: {mode: (sigma, Delta_u)} of the six
+        actuators for the modes to design and solve for those magnitudes at this sample (the
+        fault estimate's); the others use the mode's own sigma and its share of ``delta_hat``."""
+        modes = list(modes)
+        magnitudes = magnitudes or {}
         if self._fast is not None:
-            return self._solve_compiled(ctx, list(modes), delta_hat)
+            return self._solve_compiled(ctx, modes, delta_hat, magnitudes)
         out = {}
         pred = predict_free(ctx.model, ctx.xi0, self.config.mpc.horizon)
         for n in modes:
-            d = self.design(n, ctx.v, ctx.mu)
+            mag = magnitudes.get(n)
+            d = self.design(n, ctx.v, ctx.mu, None if mag is None else mag[0])
             out[n] = self.controllers[n].solve(ctx.model, d, ctx.xi0, ctx.ref, ctx.xi_ref,
-                                               ctx.steer_now, delta_hat, pred)
+                                               ctx.steer_now, delta_hat, pred, mag)
         return out
 
-    def _solve_compiled(self, ctx: StepContext, modes: list[int], delta_hat) -> dict[int, MPCResult]:
+    def _solve_compiled(self, ctx: StepContext, modes: list[int], delta_hat, magnitudes) -> dict[int, MPCResult]:
         """All modes' QPs in one compiled call; DAQP only where a constraint is active."""
         cfg = self.config.mpc
         if not modes:
@@ -167,10 +184,19 @@ class ControllerBank:
         stack = self._fast_stack.get(v_key)
         if stack is None:
             SIG = np.array([self.controllers[n]._sig for n in modes])
-            MASK = np.array([self.controllers[n]._mask for n in modes], dtype=float)
+            MASK = np.array([self.controllers[n]._mask for n in modes], dtype=bool)
             PP = np.array([self.design(n, ctx.v, ctx.mu).P for n in modes])
             stack = self._fast_stack[v_key] = (SIG, MASK, PP)
         SIG, MASK, PP = stack
+        DH = np.where(MASK, np.asarray(delta_hat, dtype=float)[None, :], 0.0)
+        if magnitudes:
+            SIG, PP = SIG.copy(), PP.copy()
+            for i, n in enumerate(modes):
+                mag = magnitudes.get(n)
+                if mag is not None:
+                    SIG[i] = np.maximum(mag[0], cfg.min_sigma)
+                    DH[i] = mag[1]
+                    PP[i] = self.design(n, ctx.v, ctx.mu, mag[0]).P
         ws = self._fast_ws.get(len(modes))
         if ws is None:
             ws = self._fast_ws[len(modes)] = self._fast.BankWorkspace(len(modes), cfg.horizon, cfg.soft_constraints)
@@ -178,8 +204,8 @@ class ControllerBank:
         m = ctx.model
         self._fast.predict_into(m.Phi, m.B_xi, m.g, ctx.xi0, ws.Ew, ws.e0, ws.Tw, ws.t0)
         self._fast.assemble_all(ws.Ew, ws.e0, ws.Tw, ws.t0, ctx.ref, ctx.xi_ref, ctx.steer_now,
-                                np.asarray(delta_hat, dtype=float), k["sx"], k["su"], k["q"], self._Fd,
-                                k["umax"], k["step"], k["lims6"], k["slack_q"], k["slack_l"], SIG, MASK, PP,
+                                k["sx"], k["su"], k["q"], self._Fd,
+                                k["umax"], k["step"], k["lims6"], k["slack_q"], k["slack_l"], SIG, DH, PP,
                                 ws.H, ws.F, ws.A, ws.BHI, ws.BLO, ws.ZU, ws.LO, ws.HI, ws.FEAS, ws.L, ws.y)
         su, n_u = k["su"], ws.n_u
         U = np.clip(ws.ZU[:, :6] * su, ws.LO, ws.HI)

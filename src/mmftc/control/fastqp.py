@@ -51,14 +51,14 @@ def _cholesky_solve(Hm, b, n, L, y):
 
 
 @njit(cache=True)
-def assemble_all(Ew, e0, Tw, t0, ref, xi_ref, steer_now, dhat,
+def assemble_all(Ew, e0, Tw, t0, ref, xi_ref, steer_now,
                  sx, su, q, Fd, umax, step, lims, slack_q, slack_l,
-                 SIG, MASK, PP,
+                 SIG, DH, PP,
                  H, F, A, BHI, BLO, ZU, LO, HI, FEAS, L, y):
     """Fill the QP data of every mode (see the module docstring); shapes:
 
     Ew (rho, 8, n_u), e0 (rho, 8), Tw (8, n_u), t0 (8): the shared prediction (unscaled);
-    SIG, MASK (M, 6), PP (M, 8, 8): each mode's sigma, stuck-offset mask and terminal weight;
+    SIG, DH (M, 6), PP (M, 8, 8): each mode's sigma, offsets Delta_u and terminal weight;
     out: H (M, n, n), F (M, n), A (M, m, n), BHI, BLO (M, n + m), ZU (M, n_u) the unconstrained
     scaled inputs, LO, HI (M, 6) the first step's command bounds, FEAS (M) the feasibility of ZU.
     n = n_u + n_slack, m = 2 (rho - 1) + 2 * 6 rho (soft rows) or 2 (rho - 1) without slack.
@@ -80,7 +80,7 @@ def assemble_all(Ew, e0, Tw, t0, ref, xi_ref, steer_now, dhat,
     hi = np.empty(n_u)
     for mo in range(M):
         for a in range(6):
-            dh[a] = dhat[a] if MASK[mo, a] > 0.5 else 0.0
+            dh[a] = DH[mo, a]
         for j in range(rho):
             for a in range(6):
                 dbig[6 * j + a] = SIG[mo, a] * su[a]

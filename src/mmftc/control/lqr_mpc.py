@@ -270,14 +270,13 @@ class LQRMPC:
         k["umax"] = np.asarray(lim.u_max)
         k["usc"] = np.tile(su, rho)
         k["step"] = np.asarray(lim.rate_max[:2]) * self.Ts
-        rate = k["step"] / self._sig[:2]
         n = n_u + n_slack
         R_ = np.zeros((2 * (rho - 1), n))
         for j in range(1, rho):
             for a in (0, 1):
                 R_[2 * (j - 1) + a, 6 * j + a] = su[a]
                 R_[2 * (j - 1) + a, 6 * (j - 1) + a] = -su[a]
-        k["R"], k["R_hi"], k["R_lo"] = R_, np.tile(rate, rho - 1), -np.tile(rate, rho - 1)
+        k["R"] = R_
         lims = np.r_[st.slip_angle_front, st.slip_angle_rear, np.full(4, st.slip_ratio)] / sx[2:]
         k["lims"] = np.tile(lims, rho)
         S_ = np.zeros((rho, 6, 2 * rho))
@@ -298,17 +297,24 @@ class LQRMPC:
         return np.where(self._mask, np.asarray(delta_hat, dtype=float), 0.0)
 
     def solve(self, model: StepModel, design: LQRDesign, xi0, ref, xi_ref, steer_now, delta_hat,
-              prediction: "Prediction | None" = None) -> MPCResult:
+              prediction: "Prediction | None" = None, magnitudes=None) -> MPCResult:
         """One QP.  ``xi0``: the measured state in steer-free coordinates; ``ref``: R_r;
         ``xi_ref``: R_r in xi coordinates; ``steer_now``: the steer in force (delta_f, delta_r),
         from which the rate limit counts; ``delta_hat``: the observer's offsets.
-        ``prediction`` (the same for every mode at one sample) is built if not given."""
+        ``prediction`` (the same for every mode at one sample) is built if not given.
+        ``magnitudes``: (sigma, Delta_u) of the six actuators to use at this sample instead of
+        the mode's own sigma and its share of ``delta_hat``."""
         k = self._k
         rho, n_u, n_slack = k["rho"], k["n_u"], k["n_slack"]
-        sx, su, sig = k["sx"], k["su"], self._sig
-        dhat = self.offset(delta_hat)
+        sx, su = k["sx"], k["su"]
+        if magnitudes is None:
+            sig, dhat, dbig = self._sig, self.offset(delta_hat), k["dbig"]
+        else:
+            sig = np.maximum(np.asarray(magnitudes[0], dtype=float), self.config.min_sigma)
+            dhat = np.asarray(magnitudes[1], dtype=float)
+            dbig = np.tile(sig * su, rho)
         pr = prediction if prediction is not None else predict_free(model, xi0, rho)
-        dbig = k["dbig"]                               # w = dbig * u_scaled + wconst
+        # w = dbig * u_scaled + wconst
         wconst = np.tile(dhat, rho)
         ref = np.asarray(ref, dtype=float)
 
@@ -332,7 +338,8 @@ class LQRMPC:
         hi = np.maximum(hi, lo)                     # an offset beyond the limits: pin to the edge
         lo_s, hi_s = lo / k["usc"], hi / k["usc"]
 
-        blocks, bu, bl = [k["R"]], [k["R_hi"]], [k["R_lo"]]
+        rate = k["step"] / sig[:2]
+        blocks, bu, bl = [k["R"]], [np.tile(rate, rho - 1)], [-np.tile(rate, rho - 1)]
         if n_slack:
             Xs2 = Eu[:, 2:, :].reshape(6 * rho, n_u)            # alpha_f, alpha_r, kappa x4
             x0f = (c[:, 2:] + ref[2:] * k["ref_scale"]).reshape(-1)   # their scaled value at u = 0
