@@ -86,7 +86,7 @@ def test_a_command_near_zero_cannot_tell_loss_of_effectiveness_and_says_so():
         sums = est.update(sums, 0.5 * u - u, u)     # sigma = 0.5 on every actuator
     e = est.estimate(sums)
     assert e.faulty == () and e.sigma == (1.0,) * 6
-    fits = est.fits(sums)
+    fits = est.fits(est.sums(sums))
     assert np.all(est.distinct(fits.D[LOE]) < 0.01)
 
 
@@ -97,7 +97,7 @@ def test_degrees_and_kinds_are_consistent():
     for _ in range(30):
         u = rng.uniform(-300, 300, 6)
         sums = est.update(sums, rng.normal(0, 50, 6), u)
-    deg = est.degrees(est.fits(sums))
+    deg = est.degrees(est.fits(est.sums(sums)))
     assert deg.shape == (4, 6) and np.allclose(deg.max(axis=0), 1.0) and np.all(deg >= 0)
     assert (NORMAL, LOE, OFFSET, STUCK) == (0, 1, 2, 3)
 
@@ -116,3 +116,31 @@ def test_true_fault_kinds(sigma, delta, kinds):
 def test_a_dead_actuator_is_both_loss_of_effectiveness_and_stuck_at_zero():
     assert kind_matches(1, 0.0, 0.0, 3) and kind_matches(1, 0.0, 0.0, 1)
     assert not kind_matches(1, 0.3, 0.0, 3)
+
+
+def test_the_compiled_recognition_equals_the_numpy_reference():
+    """EstimatingRecognizer with fastestimate.recognize against its numpy path, on 400 samples
+    of random commands with loss of effectiveness, offsets and noise on random actuators."""
+    from mmftc.recognizer.recognizer import Residual
+    from mmftc.recognizer.residual import EstimatingRecognizer
+    rng = np.random.default_rng(0)
+    a, b = EstimatingRecognizer(compiled=True), EstimatingRecognizer(compiled=False)
+    sa, sb = a.initial_state(), b.initial_state()
+    unit = np.r_[1e-4, 1e-4, 1, 1, 1, 1]
+    kinds = set()
+    for _ in range(400):
+        u = rng.uniform(-300, 300, 6) * unit
+        sig = np.where(rng.random(6) < 0.3, rng.uniform(0, 1, 6), 1.0)
+        r = (sig - 1) * u + np.where(rng.random(6) < 0.2, rng.normal(0, 50, 6) * unit, 0) + rng.normal(0, 2, 6) * unit
+        res = Residual(r, u, rng.normal(0, 10, 6))
+        ra, sa = a.recognize(sa, None, res)
+        rb, sb = b.recognize(sb, None, res)
+        np.testing.assert_allclose(ra.lambdas, rb.lambdas, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(ra.magnitudes[0], rb.magnitudes[0], rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(ra.magnitudes[1], rb.magnitudes[1], rtol=1e-12, atol=1e-12)
+        assert ra.estimate.kind == rb.estimate.kind and ra.estimate.stuck == rb.estimate.stuck
+        np.testing.assert_allclose(ra.estimate.sigma, rb.estimate.sigma, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(ra.estimate.delta, rb.estimate.delta, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(ra.estimate.confidence, rb.estimate.confidence, rtol=1e-12)
+        kinds |= set(ra.estimate.kind)
+    assert kinds == {0, 1, 2, 3}          # every hypothesis was the estimate somewhere

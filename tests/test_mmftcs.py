@@ -61,7 +61,7 @@ def short_test1():
     sc = load_scenario("test1")
     sc = type(sc)(spec=sc.spec.model_copy(update={"steps": 100}), vehicle=sc.vehicle, steer=sc.steer,
                   faults=sc.faults, source=sc.source)
-    return {c: simulate(sc, make_controller(c, sc.vehicle, sc.Ts)) for c in ("mmftcs", "mpc", "hard-switch")}
+    return {c: simulate(sc, make_controller(c, sc.vehicle, sc.Ts)) for c in ("mmftcs", "mpc")}
 
 
 def test_mmftcs_short_test1_regression(short_test1):
@@ -73,17 +73,21 @@ def test_mmftcs_short_test1_regression(short_test1):
     assert m["mode_accuracy"] >= 0.9
     assert m["mode_detection_delay_s"] <= 0.2
     assert m["yaw_rate_error_rms"] < mpc["yaw_rate_error_rms"]
-    assert m["yaw_rate_error_max"] <= mpc["yaw_rate_error_max"]
+    # the largest error is at the fault-free turn-in, where both are the normal mode's LQR-MPC
+    assert m["yaw_rate_error_max"] <= mpc["yaw_rate_error_max"] * (1 + 1e-4)
     lam = short_test1["mmftcs"].matrix([f"lambda_{i}" for i in range(1, 9)])
     np.testing.assert_allclose(lam.sum(axis=1), 1.0, atol=1e-12)
 
 
-def test_blending_switches_more_smoothly_than_the_hard_switch(short_test1):
-    """At the switch to mode 4 (all motors stuck +298 N·m) the blend's largest torque step is
-    well below the hard switch's (docs/paper.md: 402 against 544 N·m over the whole Test 1)."""
+def test_blending_switches_more_smoothly_than_the_hard_switch():
+    """Over Test 2's switches (samples 135, 245, 300) the blend's largest torque step at a switch is
+    well below the hard switch's (docs/paper.md: about 330 against 510 N·m)."""
     from mmftc.sim.metrics import switching_jumps
-    soft = switching_jumps(short_test1["mmftcs"])["torque_jump_at_switch_max"]
-    hard = switching_jumps(short_test1["hard-switch"])["torque_jump_at_switch_max"]
+    sc = load_scenario("test2")
+    sc = type(sc)(spec=sc.spec.model_copy(update={"steps": 320}), vehicle=sc.vehicle, steer=sc.steer,
+                  faults=sc.faults, source=sc.source)
+    soft, hard = (switching_jumps(simulate(sc, make_controller(c, sc.vehicle, sc.Ts)))["torque_jump_at_switch_max"]
+                  for c in ("mmftcs", "hard-switch"))
     assert soft < 0.85 * hard
 
 

@@ -35,7 +35,7 @@ def test_variants_are_entries_with_fixed_settings(test1):
     plain = make_controller("mmftcs", test1.vehicle, test1.Ts)
     assert type(fuzzy) is type(plain)
     assert (fuzzy.name, plain.name) == ("mmftcs-fuzzy", "mmftcs")
-    assert fuzzy.recognizer.name == "fuzzy" and plain.recognizer.name == "residual"
+    assert fuzzy.recognizer.name == "fuzzy" and plain.recognizer.name == "estimating"
     assert entry("mmftcs-fuzzy").fixed == {"recognizer": "fuzzy"}
     # the residual recognizer's settings are not offered where it is not the recognizer
     assert "fault_prior" in {p.name for p in controller_params("mmftcs")}
@@ -151,7 +151,7 @@ def test_run_with_set_and_controllers_params(tmp_path, capsys):
     assert not (tmp_path / "x").exists()
     assert main(["controllers", "--params", "mmftcs"]) == 0
     text = capsys.readouterr().out
-    assert re.search(r"weight_filter +default 0.6; a finite number > 0 and <= 1", text) and "fixed: recognizer = 'residual'" in text
+    assert re.search(r"weight_filter +default 0.6; a finite number > 0 and <= 1", text) and "fixed: recognizer = 'estimating'" in text
     assert main(["controllers", "--params", "nope"]) == 2
 
 

@@ -13,6 +13,8 @@ import math
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
+import numpy as np
+
 from mmftc.errors import UnknownNameError
 
 G = 9.81
@@ -233,6 +235,17 @@ class ActuatorLimits:
         """Rate bounds of u (inf for the torques: motor torque response is ~ms)."""
         inf = math.inf
         return (self.steer_front_rate, self.steer_rear_rate, inf, inf, inf, inf)
+
+    def saturate(self, u, u_prev, Ts: float):
+        """What the actuators can deliver of u: the steer rate (relative to the previous output
+        ``u_prev``), then every magnitude."""
+        u = np.asarray(u, dtype=float).copy()
+        u_prev = np.asarray(u_prev, dtype=float)
+        step = np.asarray(self.rate_max) * Ts
+        finite = np.isfinite(step)
+        u[finite] = np.clip(u[finite], u_prev[finite] - step[finite], u_prev[finite] + step[finite])
+        umax = np.asarray(self.u_max)
+        return np.clip(u, -umax, umax)
 
 
 @dataclass(frozen=True)

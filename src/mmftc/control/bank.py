@@ -158,17 +158,16 @@ class ControllerBank:
                            v=float(obs.v), mu=float(obs.mu))
 
     def solve(self, ctx: StepContext, modes: Iterable[int], delta_hat, magnitudes=None) -> dict[int, MPCResult]:
-        """Each named mode's LQR-MPC command.  ``magnitudes``: {mode: (sigma, Delta_u)} of the six
-        actuators for the modes to design and solve for those magnitudes at this sample (the
-        fault estimate's); the others use the mode's own sigma and its share of ``delta_hat``."""
+        """Each named mode's LQR-MPC command.  ``magnitudes``: (sigma, Delta_u), arrays (len(modes), 6)
+        in the order of ``modes``: design and solve each mode for those magnitudes at this sample
+        (the fault estimate's); None: each mode's own sigma and its share of ``delta_hat``."""
         modes = list(modes)
-        magnitudes = magnitudes or {}
         if self._fast is not None:
             return self._solve_compiled(ctx, modes, delta_hat, magnitudes)
         out = {}
         pred = predict_free(ctx.model, ctx.xi0, self.config.mpc.horizon)
-        for n in modes:
-            mag = magnitudes.get(n)
+        for i, n in enumerate(modes):
+            mag = None if magnitudes is None else (magnitudes[0][i], magnitudes[1][i])
             d = self.design(n, ctx.v, ctx.mu, None if mag is None else mag[0])
             out[n] = self.controllers[n].solve(ctx.model, d, ctx.xi0, ctx.ref, ctx.xi_ref,
                                                ctx.steer_now, delta_hat, pred, mag)
@@ -188,15 +187,17 @@ class ControllerBank:
             PP = np.array([self.design(n, ctx.v, ctx.mu).P for n in modes])
             stack = self._fast_stack[v_key] = (SIG, MASK, PP)
         SIG, MASK, PP = stack
-        DH = np.where(MASK, np.asarray(delta_hat, dtype=float)[None, :], 0.0)
-        if magnitudes:
-            SIG, PP = SIG.copy(), PP.copy()
-            for i, n in enumerate(modes):
-                mag = magnitudes.get(n)
-                if mag is not None:
-                    SIG[i] = np.maximum(mag[0], cfg.min_sigma)
-                    DH[i] = mag[1]
-                    PP[i] = self.design(n, ctx.v, ctx.mu, mag[0]).P
+        if magnitudes is None:
+            DH = np.where(MASK, np.asarray(delta_hat, dtype=float)[None, :], 0.0)
+        else:
+            sig_in = np.maximum(np.asarray(magnitudes[0], dtype=float), cfg.min_sigma)
+            DH = np.ascontiguousarray(magnitudes[1], dtype=float)
+            other = np.flatnonzero(np.any(sig_in != SIG, axis=1))   # designs the stack does not hold
+            if other.size:
+                PP = PP.copy()
+                for i in other:
+                    PP[i] = self.design(modes[i], ctx.v, ctx.mu, sig_in[i]).P
+            SIG = sig_in
         ws = self._fast_ws.get(len(modes))
         if ws is None:
             ws = self._fast_ws[len(modes)] = self._fast.BankWorkspace(len(modes), cfg.horizon, cfg.soft_constraints)

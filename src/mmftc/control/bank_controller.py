@@ -28,6 +28,7 @@ from mmftc.control.base import Command, Observation, StatefulController, Status
 from mmftc.control.lqr_mpc import MPCConfig
 from mmftc.control.observer import ObserverConfig, ObserverState
 from mmftc.control.registry import Param
+from mmftc.faults import MODES, FaultEstimate
 from mmftc.params import ACTUATORS, Vehicle
 
 _MPC, _OBS, _BANK = MPCConfig(), ObserverConfig(), BankConfig()
@@ -66,6 +67,19 @@ def bank_config(horizon=_MPC.horizon, Q=_MPC.Q, R=_MPC.R, F=_MPC.F, soft_constra
 _BANK_NAMES = frozenset(p.name for p in BANK_PARAMS)
 
 
+def estimate_info(est: FaultEstimate) -> dict[str, float]:
+    """The record's columns of a fault estimate, per actuator: est_kind_* (an index into
+    ``faults.ESTIMATE_KINDS``), est_sigma_*, est_delta_*, est_stuck_*, est_conf_*."""
+    out = {}
+    for i, a in enumerate(ACTUATORS):
+        out[f"est_kind_{a}"] = float(est.kind[i])
+        out[f"est_sigma_{a}"] = float(est.sigma[i])
+        out[f"est_delta_{a}"] = float(est.delta[i])
+        out[f"est_stuck_{a}"] = float(est.stuck[i])
+        out[f"est_conf_{a}"] = float(est.confidence[i])
+    return out
+
+
 @dataclass(frozen=True)
 class BankControllerState:
     observer: ObserverState | None
@@ -74,6 +88,9 @@ class BankControllerState:
     """The recognizer's memory (None where there is no recognizer, or it has none)."""
     weights: np.ndarray | None = None
     """The filtered mode weights lambda (None before the first sample, or without a blend)."""
+    steer_prev: np.ndarray | None = None
+    """The steer in force at the previous sample (from the measured state), from which the steer
+    rate limit of the previous command counts."""
 
 
 class BankController(StatefulController):
@@ -81,6 +98,8 @@ class BankController(StatefulController):
 
     PARAMS = BANK_PARAMS
     uses_observer = True
+    keeps_steer = False
+    """Keep the steer in force in the state (for :meth:`deliverable`; the recognising ones do)."""
 
     def __init__(self, vehicle: Vehicle, Ts: float, *, name: str | None = None, config: BankConfig | None = None,
                  modes=None, **params):
@@ -104,15 +123,38 @@ class BankController(StatefulController):
         self.bank.reset()
         super().reset()
 
+    def deliverable(self, state: BankControllerState, u_prev) -> np.ndarray:
+        """What healthy actuators could deliver of the previous command: its steer rate limited from
+        the steer then in force, every entry to its magnitude limit."""
+        prev = np.zeros(6)
+        if state.steer_prev is not None:
+            prev[:2] = state.steer_prev
+        else:
+            prev[:2] = np.asarray(u_prev, dtype=float)[:2]
+        return self.vehicle.limits.saturate(u_prev, prev, self.Ts)
+
     def recognise(self, state: BankControllerState, obs: Observation, ost: ObserverState | None):
-        """Hook run after the observer update and before the QPs: the new state and lambda
-        (None: no recognizer)."""
+        """Hook run after the observer update and before the QPs: the new state and the
+        :class:`Recognition` (lambda, and where the recognizer estimates them the magnitudes per
+        mode and the fault estimate), or None without a recognizer."""
         return state, None
 
-    def select(self, obs: Observation, lam) -> list[int]:
+    def select(self, obs: Observation, rec) -> list[int]:
         raise NotImplementedError
 
-    def combine(self, obs: Observation, results, lam) -> tuple[np.ndarray, int, dict]:
+    def magnitudes(self, obs: Observation, rec, modes):
+        """(sigma, Delta_u), arrays (len(modes), 6) in the order of ``modes``, to design and solve
+        for at this sample (None: the modes' own, with the observer's offsets): the recognizer's
+        estimate where it makes one."""
+        if rec is None or rec.magnitudes is None:
+            return None
+        sig, dl = rec.magnitudes
+        if list(modes) == list(MODES):
+            return sig, dl
+        rows = [MODES.index(m) for m in modes]
+        return sig[rows], dl[rows]
+
+    def combine(self, obs: Observation, results, rec) -> tuple[np.ndarray, int, dict]:
         """Default: the one selected controller's command."""
         (mode, r), = results.items()
         return r.u, r.status, {"mode_used": float(mode), "slack": r.slack, "qp_iterations": float(r.iterations)}
@@ -126,9 +168,14 @@ class BankController(StatefulController):
         if ost is not None:
             ost = self.bank.observer.update(ost, obs.x)
         dhat = ost.delta_hat if ost is not None else np.zeros(6)
-        state, lam = self.recognise(state, obs, ost)
-        results = self.bank.solve(ctx, self.select(obs, lam), dhat)
-        u, status, info = self.combine(obs, results, lam)
+        state, rec = self.recognise(state, obs, ost)
+        if self.keeps_steer:
+            state = replace(state, steer_prev=ctx.steer_now)
+        modes = self.select(obs, rec)
+        results = self.bank.solve(ctx, modes, dhat, self.magnitudes(obs, rec, modes))
+        u, status, info = self.combine(obs, results, rec)
+        if rec is not None and rec.estimate is not None:
+            info.update(estimate_info(rec.estimate))
         if ost is not None:
             ost = self.bank.observer.record(ost, ctx.xi0, ctx.model, u)
             info.update({f"dhat_{a}": float(d) for a, d in zip(ACTUATORS, dhat)})

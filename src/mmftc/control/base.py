@@ -57,8 +57,10 @@ class Observation:
     """Measured lateral acceleration of the CG (body frame), m/s²."""
     mode_signal: int | None = None
     """A given operating-mode signal: the true typical mode (0: a fault that is none).
-    Only controllers that are told the truth by design read it (``oracle``, and
-    ``hard-switch`` until a recognizer replaces it)."""
+    Only controllers that are told the truth by design read it (``oracle``)."""
+    fault_signal: Any = None
+    """The true actuator fault now (an ``ActuatorFault``: sigma and Delta_u per actuator).
+    Only ``fault-oracle`` reads it."""
 
     @property
     def valid(self) -> bool:

@@ -57,7 +57,7 @@ class SingleMPCController(BankController):
     def __init__(self, vehicle: Vehicle, Ts: float, **kw):
         super().__init__(vehicle, Ts, modes={NORMAL_MODE: TYPICAL_MODES[NORMAL_MODE]}, **kw)
 
-    def select(self, obs, lam):
+    def select(self, obs, rec):
         return [NORMAL_MODE]
 
 
@@ -69,6 +69,27 @@ class OracleController(BankController):
 
     name = "oracle"
 
-    def select(self, obs, lam):
+    def select(self, obs, rec):
         m = obs.mode_signal
         return [m if m in self.bank.controllers else NORMAL_MODE]
+
+
+class FaultOracleController(BankController):
+    """One LQR-MPC designed, at every sample, for the true per-actuator fault (sigma and Delta_u of
+    each actuator, told the truth): the bound for any fault estimator with this controller set."""
+
+    name = "fault-oracle"
+    uses_observer = False
+    PARAMS = SingleMPCController.PARAMS
+
+    def __init__(self, vehicle: Vehicle, Ts: float, **kw):
+        super().__init__(vehicle, Ts, modes={NORMAL_MODE: TYPICAL_MODES[NORMAL_MODE]}, **kw)
+
+    def select(self, obs, rec):
+        return [NORMAL_MODE]
+
+    def magnitudes(self, obs, rec, modes):
+        f = obs.fault_signal
+        if f is None:
+            return None
+        return np.asarray(f.sigma, dtype=float)[None, :], np.asarray(f.delta, dtype=float)[None, :]

@@ -21,6 +21,9 @@ import numpy as np
 from mmftc._jit import njit
 
 INF = 1e30
+RATE_MIN_SIGMA = 0.05
+"""Below this effectiveness the steer-rate bound on what is delivered is not put on the command
+(an actuator that delivers almost none of its command is not rate-limited by it)."""
 
 
 @njit(cache=True)
@@ -136,7 +139,7 @@ def assemble_all(Ew, e0, Tw, t0, ref, xi_ref, steer_now,
                 sg = SIG[mo, a]
                 l_ = max(-umax[a], (-umax[a] - dh[a]) / sg)
                 h_ = min(umax[a], (umax[a] - dh[a]) / sg)
-                if j == 0 and a < 2:
+                if j == 0 and a < 2 and sg >= RATE_MIN_SIGMA:
                     l_ = max(l_, (steer_now[a] - step[a] - dh[a]) / sg)
                     h_ = min(h_, (steer_now[a] + step[a] - dh[a]) / sg)
                 if h_ < l_:

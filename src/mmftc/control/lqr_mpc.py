@@ -43,6 +43,7 @@ import numpy as np
 from scipy.linalg import null_space, solve_discrete_are
 
 from mmftc.control.base import Status
+from mmftc.control.fastqp import RATE_MIN_SIGMA
 from mmftc.control.scaling import Scaling
 from mmftc.params import Vehicle
 from mmftc.vehicle.model import S_STEER, ModelParams, linearise_discretise
@@ -333,8 +334,9 @@ class LQRMPC:
         lo = np.tile(np.maximum(-umax, (-umax - dhat) / sig), rho)
         hi = np.tile(np.minimum(umax, (umax - dhat) / sig), rho)
         steer_now = np.asarray(steer_now, dtype=float)[:2]
-        lo[:2] = np.maximum(lo[:2], (steer_now - k["step"] - dhat[:2]) / sig[:2])
-        hi[:2] = np.minimum(hi[:2], (steer_now + k["step"] - dhat[:2]) / sig[:2])
+        rated = sig[:2] >= RATE_MIN_SIGMA
+        lo[:2] = np.where(rated, np.maximum(lo[:2], (steer_now - k["step"] - dhat[:2]) / sig[:2]), lo[:2])
+        hi[:2] = np.where(rated, np.minimum(hi[:2], (steer_now + k["step"] - dhat[:2]) / sig[:2]), hi[:2])
         hi = np.maximum(hi, lo)                     # an offset beyond the limits: pin to the edge
         lo_s, hi_s = lo / k["usc"], hi / k["usc"]
 

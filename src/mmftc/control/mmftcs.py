@@ -6,9 +6,11 @@ lambda_1..8 (first-order filtered, ``weight_filter``); all eight LQR-MPCs solve 
 modes, the observer's offset estimate); the command is their weighted sum.  Blending
 all eight is exact; nothing is skipped.
 
-Two recognizers can sit in it (``recognizer=``): ``"fuzzy"``, the paper's (the three
-tracking-error features and the Mamdani system of the measured mode set), and
-``"residual"``, matching what the actuators deliver (``recognizer/residual.py``).
+Three recognizers can sit in it (``recognizer=``): ``"estimating"`` (the default), matching
+what the actuators deliver with the magnitudes estimated per actuator, which also sets each
+mode's magnitudes (``recognizer/residual.py: EstimatingRecognizer``, ``recognizer/estimator.py``);
+``"residual"``, the same with Table 2's typical magnitudes only; and ``"fuzzy"``, the paper's (the
+three tracking-error features and the Mamdani system of the measured mode set).
 The recognizer's memory and the filtered weights are part of the controller's state.
 """
 
@@ -24,28 +26,45 @@ from mmftc.faults import MODES
 from mmftc.params import Vehicle
 from mmftc.recognizer import make_recognizer
 from mmftc.recognizer.recognizer import Recognizer, Residual
+from mmftc.recognizer.estimator import EstimatorConfig
 from mmftc.recognizer.residual import ResidualConfig
 
-_RES = ResidualConfig()
+_RES, _EST = ResidualConfig(), EstimatorConfig()
 RESIDUAL_PARAMS: tuple[Param, ...] = (
     Param("residual_steer_scale", _RES.steer_scale, "residual recognizer: one standard deviation of a steer residual, rad",
           float, 0.0, lo_open=True),
     Param("residual_torque_scale", _RES.torque_scale, "residual recognizer: the same for a motor, N·m", float, 0.0,
           lo_open=True),
-    Param("residual_smoothing", _RES.smoothing, "residual recognizer: misfit filter gain", float, 0.0, 1.0, lo_open=True),
-    Param("fault_prior", _RES.fault_prior, "residual recognizer: prior of a faulty hypothesis against the normal one",
+    Param("residual_smoothing", _RES.smoothing, "residual recognizer: weight of the newest sample in the misfits",
+          float, 0.0, 1.0, lo_open=True),
+    Param("fault_prior", _RES.fault_prior, "residual recognizer: prior of a typical faulty hypothesis against normal",
           float, 0.0, 1.0, lo_open=True),
 )
-_RES_NAMES = {"residual_steer_scale": "steer_scale", "residual_torque_scale": "torque_scale",
-              "residual_smoothing": "smoothing", "fault_prior": "fault_prior"}
+ESTIMATE_PARAMS: tuple[Param, ...] = (
+    Param("estimate_distinct", _EST.distinct, "fault estimate: D0, how distinct from normal a hypothesis must be",
+          float, 0.0, lo_open=True),
+    Param("estimate_prior", _EST.prior, "fault estimate: prior of a fitted faulty hypothesis against normal",
+          float, 0.0, 1.0, lo_open=True),
+    Param("estimate_stuck_prior", _EST.stuck_prior, "fault estimate: prior of 'stuck at a value'",
+          float, 0.0, 1.0, lo_open=True),
+)
+_SETTINGS = {
+    "residual": {"residual_steer_scale": "steer_scale", "residual_torque_scale": "torque_scale",
+                 "residual_smoothing": "smoothing", "fault_prior": "fault_prior"},
+    "estimating": {"residual_steer_scale": "steer_scale", "residual_torque_scale": "torque_scale",
+                   "residual_smoothing": "smoothing", "fault_prior": "fault_prior",
+                   "estimate_distinct": "distinct", "estimate_prior": "prior", "estimate_stuck_prior": "stuck_prior"},
+}
+_ALL_SETTINGS = {k for m in _SETTINGS.values() for k in m}
 
 
 def _recognizer(recognizer, params: dict) -> Recognizer:
-    """The recognizer (by name, or given), taking the residual recognizer's settings out of params."""
-    res = {_RES_NAMES[k]: params.pop(k) for k in list(params) if k in _RES_NAMES}
+    """The recognizer (by name, or given), taking its settings out of params."""
+    given = {k: params.pop(k) for k in list(params) if k in _ALL_SETTINGS}
     if not isinstance(recognizer, str):
         return recognizer
-    return make_recognizer(recognizer, **(res if recognizer == "residual" else {}))
+    names = _SETTINGS.get(recognizer, {})
+    return make_recognizer(recognizer, **{names[k]: v for k, v in given.items() if k in names})
 
 
 def lambda_info(lam) -> dict:
@@ -55,16 +74,16 @@ def lambda_info(lam) -> dict:
 class _Recognising(BankController):
     """A bank controller that runs a recognizer every sample (after the observer update)."""
 
-    PARAMS = BANK_PARAMS + RESIDUAL_PARAMS
+    PARAMS = BANK_PARAMS + RESIDUAL_PARAMS + ESTIMATE_PARAMS
+    keeps_steer = True
 
     @classmethod
     def params_for(cls, fixed) -> tuple[Param, ...]:
-        """The residual recognizer's settings only where it is the recognizer."""
-        if fixed.get("recognizer", "residual") == "residual":
-            return cls.PARAMS
-        return tuple(p for p in cls.PARAMS if p.name not in _RES_NAMES)
+        """A recognizer's settings only where it is the recognizer."""
+        own = _SETTINGS.get(fixed.get("recognizer", "estimating"), {})
+        return tuple(p for p in cls.PARAMS if p.name not in _ALL_SETTINGS or p.name in own)
 
-    def __init__(self, vehicle: Vehicle, Ts: float, recognizer: str | Recognizer = "residual", **params):
+    def __init__(self, vehicle: Vehicle, Ts: float, recognizer: str | Recognizer = "estimating", **params):
         self.recognizer = _recognizer(recognizer, params)
         super().__init__(vehicle, Ts, **params)
 
@@ -72,9 +91,17 @@ class _Recognising(BankController):
         return replace(super().initial_state(), recognizer=self.recognizer.initial_state())
 
     def recognise(self, state, obs, ost):
-        residual = None if ost is None else Residual(ost.delta_raw, np.asarray(obs.u_prev, dtype=float))
+        residual = None
+        if ost is not None:
+            u_prev = np.asarray(obs.u_prev, dtype=float)
+            if self.recognizer.name == "estimating":
+                # the residual against what healthy actuators could have delivered of the command
+                u_ok = self.deliverable(state, u_prev)
+                residual = Residual(ost.delta_raw + u_prev - u_ok, u_ok, ost.delta_hat)
+            else:
+                residual = Residual(ost.delta_raw, u_prev, ost.delta_hat)
         rec, memory = self.recognizer.recognize(state.recognizer, obs, residual)
-        return replace(state, recognizer=memory), rec.lambdas
+        return replace(state, recognizer=memory), rec
 
 
 class MMFTCSController(_Recognising):
@@ -87,7 +114,7 @@ class MMFTCSController(_Recognising):
     PARAMS = (Param("weight_filter", 0.6, "first-order filter gain a of the blend weights (1: no filter)",
                     float, 0.0, 1.0, lo_open=True),) + _Recognising.PARAMS
 
-    def __init__(self, vehicle: Vehicle, Ts: float, recognizer: str | Recognizer = "residual",
+    def __init__(self, vehicle: Vehicle, Ts: float, recognizer: str | Recognizer = "estimating",
                  weight_filter: float = 0.6, **params):
         if not (0.0 < weight_filter <= 1.0):
             raise ValueError(f"weight_filter = {weight_filter!r} is not allowed: must be in (0, 1]")
@@ -95,15 +122,16 @@ class MMFTCSController(_Recognising):
         super().__init__(vehicle, Ts, recognizer, **params)
 
     def recognise(self, state, obs, ost):
-        state, raw = super().recognise(state, obs, ost)
-        prev = state.weights
+        state, rec = super().recognise(state, obs, ost)
+        raw, prev = rec.lambdas, state.weights
         lam = raw if prev is None else (1.0 - self.weight_filter) * prev + self.weight_filter * raw
-        return replace(state, weights=lam), lam
+        return replace(state, weights=lam), replace(rec, lambdas=lam)
 
-    def select(self, obs, lam):
+    def select(self, obs, rec):
         return list(MODES)
 
-    def combine(self, obs, results, lam):
+    def combine(self, obs, results, rec):
+        lam = rec.lambdas
         u = np.zeros(6)
         for m, w in zip(MODES, lam):
             u += w * results[m].u
@@ -121,10 +149,10 @@ class RecognisingHardSwitch(_Recognising):
 
     name = "hard-switch"
 
-    def select(self, obs, lam):
-        return [int(MODES[int(np.argmax(lam))])]
+    def select(self, obs, rec):
+        return [rec.mode]
 
-    def combine(self, obs, results, lam):
-        u, status, info = super().combine(obs, results, lam)
-        info.update(lambda_info(lam))
+    def combine(self, obs, results, rec):
+        u, status, info = super().combine(obs, results, rec)
+        info.update(lambda_info(rec.lambdas))
         return u, status, info

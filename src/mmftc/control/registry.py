@@ -144,15 +144,20 @@ _builtin("oracle", "mmftc.control.baselines:OracleController",
          "the bank's LQR-MPC for the true current mode, with the observer (told the truth)")
 _builtin("hard-switch-oracle", "mmftc.control.baselines:OracleController",
          "the bank with one mode chosen from the given (true) mode signal, switched hard")
+_builtin("fault-oracle", "mmftc.control.baselines:FaultOracleController",
+         "one LQR-MPC designed for the true per-actuator fault at every sample (told the truth)")
 _builtin("mmftcs", "mmftc.control.mmftcs:MMFTCSController",
-         "the MMFTCS: eight LQR-MPCs blended by the weights of the residual recognizer (eq. 23)",
+         "the MMFTCS: eight LQR-MPCs blended by the residual recognizer, magnitudes estimated per actuator (eq. 23)",
+         recognizer="estimating")
+_builtin("mmftcs-typical", "mmftc.control.mmftcs:MMFTCSController",
+         "the MMFTCS with Table 2's typical magnitudes only (no per-actuator fault estimate)",
          recognizer="residual")
 _builtin("mmftcs-fuzzy", "mmftc.control.mmftcs:MMFTCSController",
          "the MMFTCS with the paper's fuzzy recognizer on the tracking-error features",
          recognizer="fuzzy")
 _builtin("hard-switch", "mmftc.control.mmftcs:RecognisingHardSwitch",
          "the bank with the residual recognizer's most likely mode, switched hard (no blend)",
-         recognizer="residual")
+         recognizer="estimating")
 
 
 def register_controller(name: str, summary: str, factory: str | Callable | None = None, **fixed):

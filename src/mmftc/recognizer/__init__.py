@@ -2,9 +2,11 @@
 protocol (``recognizer.py``), and the runtime reader of the shipped mode set (``modeset.py``)."""
 
 from mmftc.recognizer.recognizer import FuzzyRecognizer, Recognition, Recognizer, Residual
-from mmftc.recognizer.residual import ResidualConfig, ResidualRecognizer
+from mmftc.recognizer.estimator import EstimatorConfig, FaultEstimator
+from mmftc.recognizer.residual import EstimatingConfig, EstimatingRecognizer, ResidualConfig, ResidualRecognizer
 
 __all__ = ["FuzzyRecognizer", "Recognition", "Recognizer", "Residual", "ResidualConfig", "ResidualRecognizer",
+           "EstimatingConfig", "EstimatingRecognizer", "EstimatorConfig", "FaultEstimator",
            "make_recognizer"]
 
 
@@ -15,4 +17,7 @@ def make_recognizer(kind: str, **settings) -> Recognizer:
         return FuzzyRecognizer()
     if kind == "residual":
         return ResidualRecognizer(ResidualConfig(**settings))
-    raise ValueError(f"recognizer = {kind!r} is not allowed: must be 'fuzzy' or 'residual'")
+    if kind == "estimating":
+        prior = settings.pop("fault_prior", EstimatingConfig().fault_prior)
+        return EstimatingRecognizer(EstimatingConfig(estimator=EstimatorConfig(**settings), fault_prior=prior))
+    raise ValueError(f"recognizer = {kind!r} is not allowed: must be 'estimating', 'residual' or 'fuzzy'")

@@ -11,13 +11,15 @@ actuator, each with at most one parameter fitted to the recent samples:
       "stuck": T = T_d + Delta T)
     stuck at a value       w = c                      (sigma = 0, Delta = c: no longer follows u)
 
-The fits are exponentially weighted least squares with forgetting ``f`` (``1 - smoothing``),
-from six running sums per actuator on scaled values (u/s, r/s, with s the residual that counts
-as one standard deviation: ``steer_scale``, ``torque_scale``)::
+The fits are weighted least squares over the last ``window`` samples (weights ``f^j`` for the
+sample j steps back, ``f = 1 - smoothing``), from six sums per actuator on scaled values (u/s,
+r/s, with s the residual that counts as one standard deviation: ``steer_scale``,
+``torque_scale``)::
 
-    S <- f S + [1, u, u^2, r, u r, r^2]
+    S = sum_j f^j [1, u_j, u_j^2, r_j, u_j r_j, r_j^2]
 
-so a fault that starts, changes or ends is followed within a few samples.  Every hypothesis h
+so a fault that starts, changes or ends is followed within a few samples, and the samples from
+before a change are gone entirely after ``window`` samples.  Every hypothesis h
 has two numbers, both on the scale of a smoothed squared residual (``b = 1 - f`` times the sums,
 the same scale as the typical-mode misfits of ``residual.py``):
 
@@ -60,9 +62,12 @@ class EstimatorConfig:
     """b = 1 - f, the weight of the newest sample, in (0, 1]."""
     distinct: float = 2.0
     """D0 of g(D) = 1 - exp(-D / D0): how distinct from normal a hypothesis must be to count."""
-    prior: float = 0.5
+    prior: float = 0.1
     """Prior weight of a fitted faulty hypothesis against the normal one (1)."""
-    stuck_prior: float = 0.45
+    stuck_prior: float = 0.05
+    window: int = 6
+    """Samples the fits look back over (with weights f^j): after a change, the samples from
+    before it are forgotten entirely within this many samples."""
     """Prior of 'stuck at a value' (a little below the others: with a steady command it explains
     the data exactly as well as they do, and then they are the likelier reading)."""
 
@@ -71,6 +76,8 @@ class EstimatorConfig:
             v = getattr(self, n)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"EstimatorConfig.{n} = {v!r} is not allowed: must be > 0")
+        if not (isinstance(self.window, int) and 2 <= self.window <= 100):
+            raise ValueError(f"EstimatorConfig.window = {self.window!r} is not allowed: must be an integer in 2..100")
         for n in ("smoothing", "prior", "stuck_prior"):
             v = getattr(self, n)
             if not (0.0 < v <= 1.0):
@@ -94,24 +101,44 @@ class Fits:
     """(6,) fitted offset, SI units."""
     held: np.ndarray
     """(6,) fitted stuck value c, SI units."""
+    X: np.ndarray
+    """(6,) how much the command varied over the window (b times its weighted variance, scaled):
+    what tells 'stuck at a value' from an offset."""
+
+    @property
+    def quality(self) -> np.ndarray:
+        """(4, 6) the share of what makes a hypothesis distinct that it explains, D / (D + E)
+        (normal: 1).  Near 1 for a fault that is there and steady; lower while the window still
+        mixes samples from before and after a change."""
+        q = self.D / np.maximum(self.D + self.E, _TINY)
+        q[NORMAL] = 1.0
+        return q
 
 
 class FaultEstimator:
-    """The estimator; its state is the running sums, a (6, 6) array (see the module docstring)."""
+    """The estimator; its state is the last ``window`` samples, newest first: a (window, 3, 6)
+    array of [present, u/s, r/s] per actuator (see the module docstring)."""
 
     def __init__(self, config: EstimatorConfig | None = None):
         self.config = config or EstimatorConfig()
         self._s = self.config.scales()
+        self._w = (1.0 - self.config.smoothing) ** np.arange(self.config.window)
 
     def initial_state(self) -> np.ndarray:
-        return np.zeros((6, 6))
+        return np.zeros((self.config.window, 3, 6))
 
-    def update(self, sums: np.ndarray, residual, u_cmd) -> np.ndarray:
-        """The sums after one more sample (a new array)."""
-        u = np.asarray(u_cmd, dtype=float) / self._s
-        r = np.asarray(residual, dtype=float) / self._s
-        new = np.stack([np.ones(6), u, u * u, r, u * r, r * r], axis=1)
-        return (1.0 - self.config.smoothing) * sums + new
+    def update(self, window: np.ndarray, residual, u_cmd) -> np.ndarray:
+        """The window after one more sample (a new array)."""
+        new = np.stack([np.ones(6), np.asarray(u_cmd, dtype=float) / self._s,
+                        np.asarray(residual, dtype=float) / self._s])
+        return np.concatenate([new[None], window[:-1]])
+
+    def sums(self, window: np.ndarray) -> np.ndarray:
+        """(6, 6) weighted sums [n, Su, Suu, Sr, Sur, Srr] per actuator, weights f^j."""
+        w = self._w[:, None] * window[:, 0]
+        u, r = window[:, 1], window[:, 2]
+        return np.stack([w.sum(0), (w * u).sum(0), (w * u * u).sum(0), (w * r).sum(0),
+                         (w * u * r).sum(0), (w * r * r).sum(0)], axis=1)
 
     def fits(self, sums: np.ndarray) -> Fits:
         b = self.config.smoothing
@@ -134,7 +161,8 @@ class FaultEstimator:
         d_h = n * c * c - 2.0 * c * su + suu
         E = b * np.maximum(np.stack([srr, e_l, e_o, e_h]), 0.0)
         D = b * np.maximum(np.stack([np.zeros(6), d_l, d_o, d_h]), 0.0)
-        return Fits(E=E, D=D, a=a, delta=dl * self._s, held=c * self._s)
+        X = b * np.maximum(suu - su * su / n_, 0.0)
+        return Fits(E=E, D=D, a=a, delta=dl * self._s, held=c * self._s, X=X)
 
     def distinct(self, D):
         """g(D): 0 where a hypothesis cannot be told from normal, towards 1 where it clearly can."""
@@ -144,19 +172,24 @@ class FaultEstimator:
         """(4, 6) matching degrees of the hypotheses of each actuator, the largest 1."""
         cfg = self.config
         prior = np.array([1.0, cfg.prior, cfg.prior, cfg.stuck_prior])[:, None]
-        g = self.distinct(fits.D)
+        g = self.distinct(fits.D) * fits.quality
         g[NORMAL] = 1.0
+        g[STUCK] *= self.distinct(fits.X)     # stuck: only where the command moved and w did not
         e = fits.E - fits.E.min(axis=0)
         deg = prior * g * np.exp(-0.5 * e)
         return deg / deg.max(axis=0)
 
-    def estimate(self, sums: np.ndarray, fits: Fits | None = None) -> FaultEstimate:
+    def shrink(self, fits: Fits) -> np.ndarray:
+        """(4, 6) how much of a fitted magnitude to believe: g(D) times the fit's quality."""
+        return self.distinct(fits.D) * fits.quality
+
+    def estimate(self, window: np.ndarray, fits: Fits | None = None) -> FaultEstimate:
         """The per-actuator estimate (kind, sigma, Delta, stuck flag, confidence)."""
-        f = fits if fits is not None else self.fits(sums)
+        f = fits if fits is not None else self.fits(self.sums(window))
         deg = self.degrees(f)
         kind = np.argmax(deg, axis=0)
         conf = deg[kind, np.arange(6)] / deg.sum(axis=0)
-        g = self.distinct(f.D)
+        g = self.shrink(f)
         sigma = np.ones(6)
         delta = np.zeros(6)
         loe, off, stk = kind == LOE, kind == OFFSET, kind == STUCK

@@ -28,7 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mmftc.faults import MODES, MOTOR_LOE_SIGMA, MOTOR_STUCK_DELTA, STEER_LOE_SIGMA, STEER_STUCK_DELTA
+from mmftc._jit import use_compiled
+from mmftc.faults import MODES, FaultEstimate, MOTOR_LOE_SIGMA, MOTOR_STUCK_DELTA, STEER_LOE_SIGMA, STEER_STUCK_DELTA
 from mmftc.recognizer.estimator import LOE, NORMAL, OFFSET, STUCK, EstimatorConfig, FaultEstimator
 from mmftc.recognizer.recognizer import Recognition, Residual, normalise, uniform_weights
 
@@ -109,6 +110,11 @@ class ResidualRecognizer:
 # The same hypotheses with magnitudes estimated per actuator
 
 _GROUPS = ((0, 2), (2, 6))
+
+
+def _q(d: float, e: float) -> float:
+    """The share of a fitted variant's distinctness that it explains (see ``Fits.quality``)."""
+    return d / max(d + e, 1e-12)
 _TYPICAL = ((STEER_LOE_SIGMA, STEER_STUCK_DELTA), (MOTOR_LOE_SIGMA, MOTOR_STUCK_DELTA))
 
 
@@ -118,10 +124,16 @@ class EstimatingConfig:
     """The per-actuator estimator (its scales and smoothing are the misfits' too)."""
     fault_prior: float = 0.8
     """Prior weight of a typical-magnitude faulty hypothesis against the normal one (1)."""
+    quality_power: float = 10.0
+    """A fitted variant's degree is multiplied by its quality D/(D + E) to this power: while the
+    window still mixes samples from before and after a change (quality well below 1), the fitted
+    magnitudes are not believed and the typical ones (or normal) take the weight."""
 
     def __post_init__(self) -> None:
         if not (0.0 < self.fault_prior <= 1.0):
             raise ValueError(f"EstimatingConfig.fault_prior = {self.fault_prior!r} is not allowed: must be in (0, 1]")
+        if not (math.isfinite(self.quality_power) and self.quality_power >= 0):
+            raise ValueError(f"EstimatingConfig.quality_power = {self.quality_power!r} is not allowed: must be >= 0")
 
 
 class EstimatingRecognizer:
@@ -137,21 +149,38 @@ class EstimatingRecognizer:
     ones, so that where both explain the data the paper's typical modes come out.  A hypothesis
     takes the degree, and the magnitudes, of its better variant.
 
+    A fitted variant's degree is also multiplied by its quality ``(D / (D + E))^quality_power``:
+    right after a change the window mixes samples from before and after it, every fit is poor,
+    and the fitted magnitudes are not believed until the window holds the new behaviour.
+
     Besides lambda, the recognition carries ``magnitudes``: per typical mode the (sigma, Delta)
     of all six actuators that its LQR-MPC is to be designed for (Table 2's structure, this
-    sample's magnitudes), and ``estimate``: the per-actuator :class:`FaultEstimate`.
+    sample's magnitudes), and ``estimate``: the per-actuator :class:`FaultEstimate`.  An actuator
+    estimated stuck at c is compensated in the stuck modes as an offset ``c - u`` with sigma = 1
+    (the paper's form of "stuck"), not designed as sigma = 0: in closed loop, "stuck at c" and
+    "a controller that keeps delivering c" look alike, and a sigma = 0 design, which stops
+    moving the actuator, would confirm itself; designed as an offset, a wrong reading is
+    refuted by the next samples.  The estimate still reports the actuator stuck.
     """
 
     name = "estimating"
 
-    def __init__(self, config: EstimatingConfig | None = None):
+    def __init__(self, config: EstimatingConfig | None = None, compiled: bool | None = None):
         self.config = config or EstimatingConfig()
         self.estimator = FaultEstimator(self.config.estimator)
+        self.compiled = use_compiled(compiled)
+        """The compiled kernel (``fastestimate.py``) or this numpy reference (the same numbers)."""
+        ec = self.estimator.config
+        self._k = (self.estimator._w, self.estimator._s, float(ec.smoothing), float(ec.distinct), float(ec.prior),
+                   float(ec.stuck_prior), float(self.config.fault_prior), float(self.config.quality_power),
+                   np.array([t[0] for t in _TYPICAL]), np.array([t[1] for t in _TYPICAL]))
+        self._hyp = np.array([[h[0], -1 if h[1] is None else h[1]] for h in (_MODE_HYP[t] for t in MODES)],
+                             dtype=np.int64)
 
     def initial_state(self) -> np.ndarray:
         return self.estimator.initial_state()
 
-    def _groups(self, sums, fits, dhat):
+    def _groups(self, sums, fits, dhat, u_now):
         """Per group: degrees of normal, LoE, stuck, and (sigma, delta) of the LoE and stuck
         hypotheses for the group's actuators."""
         est = self.estimator
@@ -162,6 +191,9 @@ class EstimatingRecognizer:
         p_held = est.config.stuck_prior
         n, su, suu, sr, sur, srr = sums.T
         sc = est._s
+        adeg = est.degrees(fits)
+        u_new = np.asarray(u_now, dtype=float)
+        shrink = est.shrink(fits)
         out = []
         for (i0, i1), (sig, dl) in zip(_GROUPS, _TYPICAL):
             idx = slice(i0, i1)
@@ -174,25 +206,27 @@ class EstimatingRecognizer:
             d_ts = b * float(np.sum(dls * dls * n[idx]))
             e_fl = float(fits.E[LOE, idx].sum())
             d_fl = float(fits.D[LOE, idx].sum())
-            # fitted stuck: per actuator the better of an offset and stuck at a value
-            off = fits.E[OFFSET, idx] - 2.0 * math.log(p_fit) <= fits.E[STUCK, idx] - 2.0 * math.log(p_held)
+            # fitted stuck: per actuator the likelier of an offset and stuck at a value
+            off = adeg[OFFSET, idx] >= adeg[STUCK, idx]
             e_fs = float(np.where(off, fits.E[OFFSET, idx], fits.E[STUCK, idx]).sum())
             d_fs = float(np.where(off, fits.D[OFFSET, idx], fits.D[STUCK, idx]).sum())
-            p_fs = p_fit if off.all() else p_held
+            p_fs = p_fit if off.all() else p_held * float(np.min(g(fits.X[idx][~off])))
             e_min = min(e_n, e_tl, e_ts, e_fl, e_fs)
             deg = lambda p, d, e: p * float(g(d)) * math.exp(-0.5 * (e - e_min))  # noqa: E731
-            t_l, f_l = deg(p_typ, d_tl, e_tl), deg(p_fit, d_fl, e_fl)
-            t_s, f_s = deg(p_typ, d_ts, e_ts), deg(p_fs, d_fs, e_fs)
+            qp = self.config.quality_power
+            t_l, f_l = deg(p_typ, d_tl, e_tl), deg(p_fit, d_fl, e_fl) * _q(d_fl, e_fl) ** qp
+            t_s, f_s = deg(p_typ, d_ts, e_ts), deg(p_fs, d_fs, e_fs) * _q(d_fs, e_fs) ** qp
             k = i1 - i0
             if t_l >= f_l:
                 loe = (np.full(k, sig), np.zeros(k))
             else:
-                loe = (1.0 + g(fits.D[LOE, idx]) * fits.a[idx], np.zeros(k))
+                loe = (1.0 + shrink[LOE, idx] * fits.a[idx], np.zeros(k))
             if t_s >= f_s:
                 stuck = (np.ones(k), np.asarray(dhat[idx], dtype=float))
             else:
-                stuck = (np.where(off, 1.0, 0.0),
-                         np.where(off, g(fits.D[OFFSET, idx]) * fits.delta[idx], fits.held[idx]))
+                # an actuator stuck at c is compensated as an offset c - u (sigma = 1), see the class doc
+                stuck = (np.ones(k), np.where(off, shrink[OFFSET, idx] * fits.delta[idx],
+                                              shrink[STUCK, idx] * (fits.held[idx] - u_new[idx])))
             out.append(((math.exp(-0.5 * (e_n - e_min)), max(t_l, f_l), max(t_s, f_s)),
                         ((np.ones(k), np.zeros(k)), loe, stuck)))
         return out
@@ -200,10 +234,13 @@ class EstimatingRecognizer:
     def recognize(self, state, obs, residual: Residual | None):
         if residual is None:
             return Recognition(lambdas=uniform_weights(), features=np.zeros(0), info={"residual": 0.0}), state
-        sums = self.estimator.update(state, residual.delta_raw, residual.u_cmd)
-        fits = self.estimator.fits(sums)
+        state = self.estimator.update(state, residual.delta_raw, residual.u_cmd)
         dhat = residual.delta_hat if residual.delta_hat is not None else np.zeros(6)
-        (ds, ms), (dm, mm) = self._groups(sums, fits, dhat)
+        if self.compiled:
+            return self._recognize_compiled(state, residual, dhat), state
+        sums = self.estimator.sums(state)
+        fits = self.estimator.fits(sums)
+        (ds, ms), (dm, mm) = self._groups(sums, fits, dhat, residual.u_cmd)
         theta = np.empty(len(MODES))
         sigma = np.empty((len(MODES), 6))
         delta = np.empty((len(MODES), 6))
@@ -219,4 +256,20 @@ class EstimatingRecognizer:
             sigma[j, 2:], delta[j, 2:] = mm[hm]
         return Recognition(lambdas=normalise(theta), features=np.concatenate([residual.delta_raw, residual.u_cmd]),
                            info={"residual": 1.0}, magnitudes=(sigma, delta),
-                           estimate=self.estimator.estimate(sums, fits)), sums
+                           estimate=self.estimator.estimate(state, fits)), state
+
+    def _recognize_compiled(self, window, residual: Residual, dhat) -> Recognition:
+        from mmftc.recognizer import fastestimate
+        theta = np.empty(len(MODES))
+        sigma = np.empty((len(MODES), 6))
+        delta = np.empty((len(MODES), 6))
+        kind = np.empty(6, dtype=np.int64)
+        est_s, est_d, conf = np.empty(6), np.empty(6), np.empty(6)
+        fastestimate.recognize(window, *self._k, np.asarray(dhat, dtype=float),
+                               np.asarray(residual.u_cmd, dtype=float), self._hyp, theta, sigma, delta, kind,
+                               est_s, est_d, conf)
+        est = FaultEstimate(kind=tuple(int(k) for k in kind), sigma=tuple(est_s.tolist()),
+                            delta=tuple(est_d.tolist()), stuck=tuple(bool(k == STUCK) for k in kind),
+                            confidence=tuple(conf.tolist()))
+        return Recognition(lambdas=normalise(theta), features=np.concatenate([residual.delta_raw, residual.u_cmd]),
+                           info={"residual": 1.0}, magnitudes=(sigma, delta), estimate=est)

@@ -106,14 +106,9 @@ class _Noise:
 
 
 def saturate(u, u_prev, limits: ActuatorLimits, Ts: float) -> np.ndarray:
-    """Physical limits: steer rate (relative to the previous actuator output), then every magnitude."""
-    u = np.asarray(u, dtype=float).copy()
-    rate = np.asarray(limits.rate_max)
-    step = rate * Ts
-    finite = np.isfinite(step)
-    u[finite] = np.clip(u[finite], u_prev[finite] - step[finite], u_prev[finite] + step[finite])
-    umax = np.asarray(limits.u_max)
-    return np.clip(u, -umax, umax)
+    """Physical limits: steer rate (relative to the previous actuator output), then every magnitude
+    (``ActuatorLimits.saturate``)."""
+    return limits.saturate(u, u_prev, Ts)
 
 
 def check_sampling_time(controller, Ts: float) -> None:
@@ -260,7 +255,7 @@ def simulate(scenario: Scenario, controller: Controller, config: LoopConfig | No
         ref = _reference(drive, sensed, mp, scenario, cfg)
         obs = Observation(k=k, t=t, x=sensed.x_m, ref=ref, v=sensed.v_m, v_ref=drive.v_ref,
                           delta_driver=drive.delta_driver, mu=drive.mu, u_prev=u_cmd_prev.copy(),
-                          ax=sensed.ax_m, ay=sensed.ay_m, mode_signal=mode)
+                          ax=sensed.ax_m, ay=sensed.ay_m, mode_signal=mode, fault_signal=fault)
         ctrl = control(controller, obs, u_cmd_prev)
         u_act = actuate(fault, ctrl.u, u_act_prev, veh.limits, Ts)
         rows.append(record(k, t, s, drive, sensed, ref, plant.vertical_loads(s), ctrl, u_act, fault, mode))

@@ -1,0 +1,178 @@
+"""The estimating recognizer's arithmetic compiled with numba: the same equations as the
+numpy reference (``estimator.py``: ``FaultEstimator.sums``, ``fits``, ``degrees``, ``estimate``;
+``residual.py``: ``EstimatingRecognizer._groups`` and the mode degrees), in one call.
+
+Six actuators and four hypotheses are a few hundred scalar operations a sample, where numpy's
+per-call overhead would be most of the ~250 µs; compiled, the whole recognition is a few µs.
+A test checks both give the same weights, magnitudes and estimate to round-off.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from mmftc._jit import njit
+
+TINY = 1e-12
+
+
+@njit(cache=True)
+def _g(d, d0):
+    return 1.0 - math.exp(-d / d0)
+
+
+@njit(cache=True)
+def recognize(window, wts, scales, b, d0, p_fit, p_held, p_typ, qpow, typ_sigma, typ_delta, dhat, u_now,
+              mode_hyp, theta, sig_out, dl_out, kind_out, est_sig, est_dl, conf_out):
+    """Fill theta (8), the per-mode magnitudes sig_out, dl_out (8, 6) and the estimate (kind,
+    sigma, Delta, confidence per actuator) from the window (W, 3, 6) of [present, u/s, r/s].
+
+    typ_sigma, typ_delta (2,): the typical LoE sigma and stuck offset (SI) of the steer and motor
+    groups; mode_hyp (8, 2): each mode's steer and motor hypothesis (0 normal, 1 LoE, 2 stuck;
+    -1: the larger of normal and LoE, mode 5's motors)."""
+    W = window.shape[0]
+    E = np.empty((4, 6))
+    D = np.empty((4, 6))
+    a = np.empty(6)
+    dlt = np.empty(6)
+    held = np.empty(6)
+    X = np.empty(6)
+    S = np.zeros((6, 6))
+    for i in range(6):
+        for j in range(W):
+            w = wts[j] * window[j, 0, i]
+            u = window[j, 1, i]
+            r = window[j, 2, i]
+            S[i, 0] += w
+            S[i, 1] += w * u
+            S[i, 2] += w * u * u
+            S[i, 3] += w * r
+            S[i, 4] += w * u * r
+            S[i, 5] += w * r * r
+        n, su, suu, sr, sur, srr = S[i, 0], S[i, 1], S[i, 2], S[i, 3], S[i, 4], S[i, 5]
+        n_ = max(n, TINY)
+        ai = sur / max(suu, TINY) if suu > TINY else 0.0
+        ai = min(max(ai, -1.0), 0.0)
+        e_l = srr - 2.0 * ai * sur + ai * ai * suu
+        d_l = ai * ai * suu
+        di = sr / n_
+        e_o = srr - sr * sr / n_
+        d_o = sr * sr / n_
+        sw = su + sr
+        sww = suu + 2.0 * sur + srr
+        c = sw / n_
+        e_h = sww - sw * sw / n_
+        d_h = n * c * c - 2.0 * c * su + suu
+        E[0, i] = b * max(srr, 0.0)
+        E[1, i] = b * max(e_l, 0.0)
+        E[2, i] = b * max(e_o, 0.0)
+        E[3, i] = b * max(e_h, 0.0)
+        D[0, i] = 0.0
+        D[1, i] = b * max(d_l, 0.0)
+        D[2, i] = b * max(d_o, 0.0)
+        D[3, i] = b * max(d_h, 0.0)
+        a[i] = ai
+        dlt[i] = di * scales[i]
+        held[i] = c * scales[i]
+        X[i] = b * max(suu - su * su / n_, 0.0)
+    # per-actuator degrees and how much of each fit to believe
+    deg = np.empty((4, 6))
+    shrink = np.empty((4, 6))
+    prior = (1.0, p_fit, p_fit, p_held)
+    for i in range(6):
+        emin = min(min(E[0, i], E[1, i]), min(E[2, i], E[3, i]))
+        top = 0.0
+        for h in range(4):
+            q = 1.0 if h == 0 else D[h, i] / max(D[h, i] + E[h, i], TINY)
+            gd = _g(D[h, i], d0) * q
+            shrink[h, i] = gd
+            g = 1.0 if h == 0 else gd
+            if h == 3:
+                g *= _g(X[i], d0)
+            deg[h, i] = prior[h] * g * math.exp(-0.5 * (E[h, i] - emin))
+            top = max(top, deg[h, i])
+        tot = 0.0
+        best = 0
+        for h in range(4):
+            deg[h, i] /= top
+            tot += deg[h, i]
+            if deg[h, i] > deg[best, i]:
+                best = h
+        kind_out[i] = best
+        conf_out[i] = deg[best, i] / tot
+        est_sig[i] = 1.0
+        est_dl[i] = 0.0
+        if best == 1:
+            est_sig[i] = 1.0 + shrink[1, i] * a[i]
+        elif best == 2:
+            est_dl[i] = shrink[2, i] * dlt[i]
+        elif best == 3:
+            est_sig[i] = 0.0
+            est_dl[i] = held[i]
+    # the two groups' hypotheses (normal, LoE, stuck): degrees and magnitudes
+    gdeg = np.empty((2, 3))
+    gsig = np.ones((2, 3, 6))
+    gdl = np.zeros((2, 3, 6))
+    for gi in range(2):
+        i0 = 0 if gi == 0 else 2
+        i1 = 2 if gi == 0 else 6
+        sig, dl = typ_sigma[gi], typ_delta[gi]
+        am = sig - 1.0
+        e_n = e_tl = d_tl = e_ts = d_ts = e_fl = d_fl = e_fs = d_fs = 0.0
+        all_off = True
+        gx = 1.0
+        for i in range(i0, i1):
+            n, sr, sur, srr, suu = S[i, 0], S[i, 3], S[i, 4], S[i, 5], S[i, 2]
+            dls = dl / scales[i]
+            e_n += E[0, i]
+            e_tl += srr - 2.0 * am * sur + am * am * suu
+            d_tl += am * am * suu
+            e_ts += srr - 2.0 * dls * sr + dls * dls * n
+            d_ts += dls * dls * n
+            e_fl += E[1, i]
+            d_fl += D[1, i]
+            if deg[2, i] >= deg[3, i]:
+                e_fs += E[2, i]
+                d_fs += D[2, i]
+            else:
+                e_fs += E[3, i]
+                d_fs += D[3, i]
+                all_off = False
+                gx = min(gx, _g(X[i], d0))
+        e_tl *= b
+        d_tl *= b
+        e_ts *= b
+        d_ts *= b
+        p_fs = p_fit if all_off else p_held * gx
+        e_min = min(min(min(e_n, e_tl), min(e_ts, e_fl)), e_fs)
+        t_l = p_typ * _g(d_tl, d0) * math.exp(-0.5 * (e_tl - e_min))
+        f_l = p_fit * _g(d_fl, d0) * math.exp(-0.5 * (e_fl - e_min)) * (d_fl / max(d_fl + e_fl, TINY)) ** qpow
+        t_s = p_typ * _g(d_ts, d0) * math.exp(-0.5 * (e_ts - e_min))
+        f_s = p_fs * _g(d_fs, d0) * math.exp(-0.5 * (e_fs - e_min)) * (d_fs / max(d_fs + e_fs, TINY)) ** qpow
+        gdeg[gi, 0] = math.exp(-0.5 * (e_n - e_min))
+        gdeg[gi, 1] = max(t_l, f_l)
+        gdeg[gi, 2] = max(t_s, f_s)
+        for i in range(i0, i1):
+            gsig[gi, 1, i] = sig if t_l >= f_l else 1.0 + shrink[1, i] * a[i]
+            if t_s >= f_s:
+                gdl[gi, 2, i] = dhat[i]
+            elif deg[2, i] >= deg[3, i]:
+                gdl[gi, 2, i] = shrink[2, i] * dlt[i]
+            else:
+                gdl[gi, 2, i] = shrink[3, i] * (held[i] - u_now[i])
+    for t in range(8):
+        hs = mode_hyp[t, 0]
+        hm = mode_hyp[t, 1]
+        if hm < 0:
+            hm_deg = max(gdeg[1, 0], gdeg[1, 1])
+            hm = 0
+        else:
+            hm_deg = gdeg[1, hm]
+        theta[t] = gdeg[0, hs] * hm_deg
+        for i in range(6):
+            gi = 0 if i < 2 else 1
+            h = hs if i < 2 else hm
+            sig_out[t, i] = gsig[gi, h, i]
+            dl_out[t, i] = gdl[gi, h, i]
