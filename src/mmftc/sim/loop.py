@@ -11,13 +11,18 @@ One control step, every Ts, as the functions below (in this order)::
     actuator faults       actuate     -> u_act = sigma u + Delta_u (eq. 9), then saturate:
                                          steer rate and angle, motor torque
     record one row        record
-    plant                 plant.step  -> integrate the 8DOF model over Ts
+    plant                 plant.step  -> integrate the plant over Ts (the 8DOF model by
+                                         default; any plant of mmftc.vehicle.protocol)
     divergence check      _divergence -> stop, marked diverged, if the vehicle spun
 
 A command that is not finite never reaches the plant: the previous command is
 held and the row is flagged (``cmd_invalid``).  A run stops early, marked
 diverged, if the plant state stops being finite or the vehicle spins (|beta|
 above ``LoopConfig.divergence_sideslip``, |gamma| above ``LoopConfig.divergence_yaw_rate``).
+
+``ClosedLoop`` is one run a step at a time (``observe``, then ``advance`` with a control
+step): ``simulate`` loops over it, and the Gymnasium environment (``mmftc.envs``) drives it
+with its own commands.
 """
 
 from __future__ import annotations
@@ -38,6 +43,7 @@ from mmftc.sim.scenario import Scenario
 from mmftc.sim.trajectory import Trajectory
 from mmftc.vehicle.model import ModelParams
 from mmftc.vehicle.plant import IGAMMA, IVX, PLANT_STATE_NAMES, Plant, PlantConfig
+from mmftc.vehicle.protocol import PlantProtocol, check_plant
 from mmftc.vehicle.reference import ReferenceConfig, reference, speed_hold_torques
 
 REF_NAMES = ("beta_r", "gamma_r", "alpha_fr", "alpha_rr") + tuple(f"kappa_r_{w}" for w in WHEELS)
@@ -153,7 +159,7 @@ def _faults_at(scenario: Scenario, t: float, held: dict[tuple[int, int], float],
     return fault, scenario.faults.true_mode(t, fault)
 
 
-def sense(plant: Plant, s: np.ndarray, u_act_prev: np.ndarray, mu4: np.ndarray,
+def sense(plant: PlantProtocol, s: np.ndarray, u_act_prev: np.ndarray, mu4: np.ndarray,
           noise: _Noise | None) -> Sensed:
     """The measured state, speed and what an IMU reads at t_k; with noise, what the controller
     sees is drawn from ``noise.rng`` (8 states, then speed, then ax and ay)."""
@@ -194,10 +200,12 @@ def actuate(fault: ActuatorFault, u_cmd: np.ndarray, u_act_prev: np.ndarray, lim
 
 
 def record(k: int, t: float, s: np.ndarray, drive: Drive, sensed: Sensed, ref: np.ndarray, fz,
-           ctrl: Control, u_act: np.ndarray, fault: ActuatorFault, mode: int) -> dict[str, float]:
-    """One row of the trajectory record (the state at t_k, before the plant step)."""
+           ctrl: Control, u_act: np.ndarray, fault: ActuatorFault, mode: int,
+           state_names: tuple[str, ...] = PLANT_STATE_NAMES) -> dict[str, float]:
+    """One row of the trajectory record (the state at t_k, before the plant step; its entries
+    named by ``state_names``, the plant's)."""
     row: dict[str, float] = {"k": k, "t": t}
-    row.update(zip(PLANT_STATE_NAMES, s))
+    row.update(zip(state_names, s))
     row.update(zip(STATE_NAMES, sensed.x))
     row.update(zip(REF_NAMES, ref))
     row.update({"v": sensed.v, "v_ref": drive.v_ref, "delta_driver": drive.delta_driver, "mu": drive.mu,
@@ -228,52 +236,123 @@ def _divergence(s: np.ndarray, cfg: LoopConfig) -> str:
     return ""
 
 
-def simulate(scenario: Scenario, controller: Controller, config: LoopConfig | None = None,
-             progress: Callable[[int, int], None] | None = None) -> Trajectory:
-    """Run ``controller`` on ``scenario`` and return the trajectory record."""
+def build_plant(scenario: Scenario, config: LoopConfig | None = None) -> PlantProtocol:
+    """The scenario's plant: the FMU of its ``[plant]`` table, or mmftc's 8DOF plant."""
     cfg = config or LoopConfig()
-    veh = scenario.vehicle
-    Ts, n = scenario.Ts, scenario.n_steps
-    check_sampling_time(controller, Ts)
-    plant = Plant(veh, cfg.plant)
-    mp_cache: dict[float, ModelParams] = {}
+    spec = getattr(scenario.spec, "plant", None)
+    if spec is not None and spec.fmu is not None:
+        from mmftc.sim.fmuplant import FMUPlant
+        return FMUPlant.from_scenario(scenario)
+    return Plant(scenario.vehicle, cfg.plant)
 
-    s = plant.initial_state(scenario.initial_speed)
-    u_act_prev = np.zeros(6)
-    u_act_prev[2:] = speed_hold_torques(scenario.initial_speed, scenario.target_speed(0.0), veh)
-    u_cmd_prev = np.zeros(6)
-    held: dict[tuple[int, int], float] = {}
-    controller.reset()
-    scenario.reset()
-    noise = _noise(scenario.spec.sensors)
-    rows: list[dict[str, float]] = []
-    reason, t_div = "", None
 
-    for k in range(n):
-        t = k * Ts
-        drive = _drive(scenario, t, s)
-        mp = mp_cache.get(drive.mu)
+class ClosedLoop:
+    """One run of the closed loop, one control period at a time::
+
+        loop = ClosedLoop(scenario)             # or plant=any plant of mmftc.vehicle.protocol
+        while not loop.done:
+            obs = loop.observe()                # the scenario at t_k, sense, reference
+            loop.advance(control(controller, obs, loop.u_cmd_prev))   # actuate, record, integrate
+        traj = loop.trajectory(controller)
+
+    ``simulate`` is exactly this loop.
+    """
+
+    def __init__(self, scenario: Scenario, config: LoopConfig | None = None,
+                 plant: PlantProtocol | None = None):
+        self.scenario = scenario
+        self.config = config or LoopConfig()
+        self.plant = plant if plant is not None else build_plant(scenario, self.config)
+        check_plant(self.plant)
+        self._mp_cache: dict[float, ModelParams] = {}
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to t = 0: the plant's initial state, the speed-hold torques as the last actuator
+        output, the scenario's driver and sensor noise started again, an empty record."""
+        sc = self.scenario
+        self.s = self.plant.initial_state(sc.initial_speed)
+        self.u_act_prev = np.zeros(6)
+        self.u_act_prev[2:] = speed_hold_torques(sc.initial_speed, sc.target_speed(0.0), sc.vehicle)
+        self.u_cmd_prev = np.zeros(6)
+        self.held: dict[tuple[int, int], float] = {}
+        sc.reset()
+        self.noise = _noise(sc.spec.sensors)
+        self.rows: list[dict[str, float]] = []
+        self.k = 0
+        self.reason, self.t_div = "", None
+        self._now = None
+
+    @property
+    def n_steps(self) -> int:
+        return self.scenario.n_steps
+
+    @property
+    def done(self) -> bool:
+        """True once the scenario's steps are run or the vehicle spun."""
+        return bool(self.reason) or self.k >= self.scenario.n_steps
+
+    def observe(self) -> Observation:
+        """What the controller sees at t_k (the scenario, the faults, the sensors, R_r(k))."""
+        sc, k = self.scenario, self.k
+        t = k * sc.Ts
+        drive = _drive(sc, t, self.s)
+        mp = self._mp_cache.get(drive.mu)
         if mp is None:
-            mp = mp_cache[drive.mu] = ModelParams.from_vehicle(veh, mu=drive.mu)
-        fault, mode = _faults_at(scenario, t, held, u_act_prev)
-        sensed = sense(plant, s, u_act_prev, drive.mu4, noise)
-        ref = _reference(drive, sensed, mp, scenario, cfg)
+            mp = self._mp_cache[drive.mu] = ModelParams.from_vehicle(sc.vehicle, mu=drive.mu)
+        fault, mode = _faults_at(sc, t, self.held, self.u_act_prev)
+        sensed = sense(self.plant, self.s, self.u_act_prev, drive.mu4, self.noise)
+        ref = _reference(drive, sensed, mp, sc, self.config)
         obs = Observation(k=k, t=t, x=sensed.x_m, ref=ref, v=sensed.v_m, v_ref=drive.v_ref,
-                          delta_driver=drive.delta_driver, mu=drive.mu, u_prev=u_cmd_prev.copy(),
+                          delta_driver=drive.delta_driver, mu=drive.mu, u_prev=self.u_cmd_prev.copy(),
                           ax=sensed.ax_m, ay=sensed.ay_m, mode_signal=mode)
-        ctrl = control(controller, obs, u_cmd_prev)
-        u_act = actuate(fault, ctrl.u, u_act_prev, veh.limits, Ts)
-        rows.append(record(k, t, s, drive, sensed, ref, plant.vertical_loads(s), ctrl, u_act, fault, mode))
-        s = plant.step(s, u_act, drive.mu4, Ts)
-        u_act_prev, u_cmd_prev = u_act, ctrl.u
-        if progress is not None:
-            progress(k + 1, n)
-        reason = _divergence(s, cfg)
-        if reason:
-            t_div = (k + 1) * Ts
-            break
+        self._now = (t, drive, fault, mode, sensed, ref)
+        return obs
 
-    return Trajectory.from_rows(rows, _meta(scenario, controller, n, len(rows), reason, t_div))
+    def advance(self, ctrl: Control) -> str:
+        """Apply the control step taken on the last ``observe``: the actuators (faults, limits),
+        one record row, the plant over Ts; returns why the run must stop ("" if it goes on)."""
+        if self._now is None:
+            raise RuntimeError("ClosedLoop.advance before observe")
+        t, drive, fault, mode, sensed, ref = self._now
+        self._now = None
+        sc = self.scenario
+        u_act = actuate(fault, ctrl.u, self.u_act_prev, sc.vehicle.limits, sc.Ts)
+        self.rows.append(record(self.k, t, self.s, drive, sensed, ref, self.plant.vertical_loads(self.s),
+                                ctrl, u_act, fault, mode, self.plant.state_names))
+        self.s = self.plant.step(self.s, u_act, drive.mu4, sc.Ts)
+        self.u_act_prev, self.u_cmd_prev = u_act, ctrl.u
+        self.k += 1
+        self.reason = _divergence(self.s, self.config)
+        if self.reason:
+            self.t_div = self.k * sc.Ts
+        return self.reason
+
+    def trajectory(self, controller) -> Trajectory:
+        """The record so far, with its metadata."""
+        meta = _meta(self.scenario, controller, self.scenario.n_steps, len(self.rows), self.reason, self.t_div)
+        if not isinstance(self.plant, Plant):
+            meta["plant"] = getattr(self.plant, "name", type(self.plant).__name__)
+        return Trajectory.from_rows(self.rows, meta)
+
+
+def simulate(scenario: Scenario, controller: Controller, config: LoopConfig | None = None,
+             progress: Callable[[int, int], None] | None = None,
+             plant: PlantProtocol | None = None) -> Trajectory:
+    """Run ``controller`` on ``scenario`` and return the trajectory record.
+
+    ``plant``: any plant of the plant protocol (``mmftc.vehicle.protocol``); by default the
+    scenario's (its ``[plant]`` table's FMU, else mmftc's 8DOF plant with ``config.plant``)."""
+    check_sampling_time(controller, scenario.Ts)
+    loop = ClosedLoop(scenario, config, plant)
+    controller.reset()
+    n = scenario.n_steps
+    while not loop.done:
+        obs = loop.observe()
+        loop.advance(control(controller, obs, loop.u_cmd_prev))
+        if progress is not None:
+            progress(loop.k, n)
+    return loop.trajectory(controller)
 
 
 def _meta(scenario: Scenario, controller, n_planned: int, n_run: int, reason: str, t_div) -> dict:

@@ -41,6 +41,11 @@ field names say so), everything else SI.  Example (the shipped files are in
     seed = 1
     gamma = 0.002
     kappa = 0.001
+
+    [plant]                      # optional: an FMU as the plant (docs/interop.md)
+    fmu = "car.fmu"              # relative to this file
+    inputs = { T_fl = "torque_fl" }      # mmftc quantity -> FMU variable (default: the same name)
+    outputs = { vx = "v_long" }
 """
 
 from __future__ import annotations
@@ -165,6 +170,23 @@ class SensorSpec(_Spec):
         return any(getattr(self, n) > 0 for n in ("beta", "gamma", "alpha", "kappa", "speed", "acceleration"))
 
 
+class PlantSpec(_Spec):
+    """``[plant]``: the plant the closed loop drives (absent: mmftc's 8DOF plant).  The
+    quantities and their default FMU variable names are in ``mmftc.sim.fmuplant``."""
+
+    fmu: str | None = Field(None, min_length=1, description="an FMU file (FMI 2.0 or 3.0 co-simulation), "
+                                                            "relative to the scenario file")
+    inputs: dict[str, str] = Field(default_factory=dict, description="mmftc input -> FMU input variable")
+    outputs: dict[str, str] = Field(default_factory=dict, description="mmftc quantity -> FMU output variable")
+    parameters: dict[str, str] = Field(default_factory=dict,
+                                       description="mmftc parameter (initial_speed) -> FMU parameter")
+    start: dict[str, float | int | bool | str] = Field(default_factory=dict,
+                                                       description="FMU variable -> start value")
+    record: list[str] = Field(default_factory=list, description="more FMU outputs to record, by name")
+    step_size: float | None = Field(None, gt=0.0, le=1.0,
+                                    description="FMU communication step, s (default: Ts; must divide Ts)")
+
+
 class ModeSpec(_Spec):
     start: float = Field(ge=0.0, description="s")
     mode: int = Field(ge=1, le=8)
@@ -193,6 +215,7 @@ class ScenarioSpec(_Spec):
     modes: list[ModeSpec] = Field(default_factory=list)
     faults: list[FaultSpec] = Field(default_factory=list)
     sensors: SensorSpec = Field(default_factory=SensorSpec)
+    plant: PlantSpec | None = None
 
     @model_validator(mode="after")
     def _length(self):

@@ -110,7 +110,8 @@ def quasi_static_loads(ax, ay, body: VehicleParams):
 
 
 class Plant:
-    """The 8DOF plant for one vehicle description (configuration only, no run state).
+    """The 8DOF plant for one vehicle description (configuration only, no run state); it
+    implements the plant protocol (``mmftc.vehicle.protocol.PlantProtocol``).
 
     >>> from mmftc.params import vehicle_preset
     >>> plant = Plant(vehicle_preset())
@@ -119,6 +120,9 @@ class Plant:
     >>> bool(s2[5] > 0)  # a left steer gives a positive yaw rate
     True
     """
+
+    state_names: tuple[str, ...] = PLANT_STATE_NAMES
+    """The plant protocol's names of the state's entries (``mmftc.vehicle.protocol``)."""
 
     def __init__(self, vehicle: Vehicle, config: PlantConfig | None = None):
         self.vehicle = vehicle
