@@ -24,7 +24,8 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("mmftc.control",),
     ("mmftc.sim",),
     ("mmftc.report",),
-    ("mmftc.studies", "mmftc.calibration", "mmftc.paper", "mmftc.campaign", "mmftc.bench"),
+    ("mmftc.studies", "mmftc.calibration", "mmftc.paper", "mmftc.campaign", "mmftc.bench", "mmftc.interop",
+     "mmftc.envs"),
     ("mmftc.cli",),
     ("mmftc",),
 )

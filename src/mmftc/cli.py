@@ -10,6 +10,7 @@
     mmftc modes --out DIR [--controllers oracle,mpc,passive]
     mmftc modeset --out FILE
     mmftc recognition --out DIR [--modeset FILE]
+    mmftc export-fmu (--controller NAME [--set PARAM=VALUE ...] | --plant) --out FILE.fmu
 
 A user mistake (an unknown name, a bad file, a value out of range) prints one
 line naming what is wrong and what is allowed, and exits with status 2.
@@ -385,6 +386,30 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_export_fmu(args: argparse.Namespace) -> int:
+    """An FMI 2.0 co-simulation FMU of a controller or of the 8DOF plant (docs/interop.md)."""
+    from mmftc.interop.export import export_controller_fmu, export_plant_fmu
+
+    if (args.controller is None) == (not args.plant):
+        raise UserInputError("export-fmu: give exactly one of --controller NAME and --plant")
+    if args.plant:
+        if args.set:
+            raise UserInputError("export-fmu --plant: --set is for a controller's parameters")
+        out = export_plant_fmu(args.out, preset=args.preset, surface=args.surface,
+                               initial_speed=args.initial_speed)
+        print(f"wrote {out}: mmftc's 8DOF plant ({args.preset}, {args.surface}), FMI 2.0 co-simulation")
+    else:
+        from mmftc.control.registry import entry, parse_settings
+        entry(args.controller)
+        params = parse_settings(args.controller, args.set)
+        out = export_controller_fmu(args.controller, args.out, params, Ts=args.Ts, preset=args.preset,
+                                    surface=args.surface)
+        print(f"wrote {out}: controller {args.controller!r} (Ts {args.Ts:g} s, {args.preset}, {args.surface}), "
+              "FMI 2.0 co-simulation")
+    print("  it runs in the host's Python, which needs mmftc installed (pip install 'mmftc[fmi]')")
+    return 0
+
+
 def _float_list(text: str, name: str, low: float, high: float) -> list[float]:
     try:
         vals = [float(x) for x in text.split(",") if x.strip()]
@@ -495,6 +520,19 @@ def build_parser() -> argparse.ArgumentParser:
     rc.add_argument("--settle", type=_positive("--settle", 0.0, 3.0), default=0.5, help="s after the switch")
     rc.add_argument("--quiet", "-q", action="store_true")
     rc.set_defaults(func=cmd_recognition)
+
+    ex = sub.add_parser("export-fmu", help="write an FMI 2.0 co-simulation FMU of a controller or the plant")
+    ex.add_argument("--controller", "-c", default=None, help="controller name (see 'mmftc controllers')")
+    ex.add_argument("--plant", action="store_true", help="the 8DOF plant instead of a controller")
+    ex.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE",
+                    help="a controller parameter's value in the FMU (repeatable)")
+    ex.add_argument("--preset", default="ddev-midsize", help="vehicle preset")
+    ex.add_argument("--surface", default="dry", help="dry, wet, snow or ice")
+    ex.add_argument("--Ts", type=_positive("--Ts", 0.001, 1.0), default=0.05, help="controller period, s")
+    ex.add_argument("--initial-speed", type=_positive("--initial-speed", 0.1, 80.0), default=20.0,
+                    help="--plant: the initial speed parameter's start value, m/s")
+    ex.add_argument("--out", "-o", required=True, help="the FMU file to write (.fmu)")
+    ex.set_defaults(func=cmd_export_fmu)
     return p
 
 

@@ -39,7 +39,7 @@ import math
 from xml.etree.ElementTree import SubElement
 
 import numpy as np
-from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
+from pythonfmu import Boolean, DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
 
 from mmftc.params import ACTUATORS, STATE_NAMES, WHEELS
 
@@ -87,6 +87,7 @@ class ControllerSlave(_Slave):
         cfg = self.config
         self.author = "mmftc"
         self.description = f"mmftc controller {cfg['controller']!r} ({cfg.get('summary', '')})"
+        self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=float(cfg["Ts"]))
         self._params: dict = {}
         self._ctrl_params: dict = {}
         self._in: dict[str, float] = {}
@@ -181,6 +182,7 @@ class PlantSlave(_Slave):
         cfg = self.config
         self.author = "mmftc"
         self.description = f"mmftc 8DOF vehicle plant (preset {cfg['preset']!r})"
+        self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=0.05)
         self._params: dict = {}
         self._param("preset", String, cfg["preset"], "vehicle preset (mmftc vehicle)")
         self._param("surface", String, cfg["surface"], "road surface of the preset")

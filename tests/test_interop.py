@@ -1,0 +1,170 @@
+"""FMUs both ways: round trips of the exported plant and controller, FMPy's validation, the
+mapping table's errors, and the export-fmu command line (skipped without fmpy/pythonfmu)."""
+
+import json
+
+import numpy as np
+import pytest
+
+fmpy = pytest.importorskip("fmpy")
+pytest.importorskip("pythonfmu")
+
+from fmpy.validation import validate_fmu  # noqa: E402
+
+from mmftc.cli import main  # noqa: E402
+from mmftc.control.registry import make_controller  # noqa: E402
+from mmftc.errors import UserInputError  # noqa: E402
+from mmftc.interop.export import export_controller_fmu, export_plant_fmu  # noqa: E402
+from mmftc.interop.fmu_controller import FMUController  # noqa: E402
+from mmftc.sim.loop import simulate  # noqa: E402
+from mmftc.sim.scenario import load_scenario_file, parse_scenario, read_toml, shipped_dir  # noqa: E402
+from mmftc.vehicle.plant import PLANT_STATE_NAMES  # noqa: E402
+
+EXTRA_STATES = [n for n in PLANT_STATE_NAMES[6:]]
+
+
+def _short(duration=1.5, **more):
+    """step-steer-20, shortened, with a typical mode (steering LoE) from 0.8 s."""
+    d = read_toml(shipped_dir() / "step-steer-20.toml")
+    d["duration"] = duration
+    d["modes"] = [{"start": 0.0, "mode": 8}, {"start": 0.8, "mode": 2}]
+    d.update(more)
+    return d
+
+
+@pytest.fixture(scope="module")
+def plant_fmu(tmp_path_factory):
+    return export_plant_fmu(tmp_path_factory.mktemp("fmu") / "plant.fmu")
+
+
+@pytest.fixture(scope="module")
+def mmftcs_fmu(tmp_path_factory):
+    return export_controller_fmu("mmftcs", tmp_path_factory.mktemp("fmu") / "mmftcs.fmu")
+
+
+def test_fmpy_validates_both_exported_fmus(plant_fmu, mmftcs_fmu):
+    assert validate_fmu(str(plant_fmu)) == []
+    assert validate_fmu(str(mmftcs_fmu)) == []
+    md = fmpy.read_model_description(str(mmftcs_fmu), validate=True)
+    names = {v.name: v for v in md.modelVariables}
+    assert md.fmiVersion == "2.0" and md.coSimulation is not None
+    assert [names[n].causality for n in ("delta_f", "T_rr")] == ["output", "output"]
+    assert names["beta"].causality == "input" and names["Ts"].causality == "parameter"
+    assert names["horizon"].type == "Integer" and names["preset"].type == "String"
+
+
+def test_exported_plant_through_the_plant_table_gives_the_native_trajectory(plant_fmu, tmp_path):
+    d = _short()
+    native = simulate(parse_scenario(d), make_controller("mmftcs", parse_scenario(d).vehicle, 0.05))
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "plant.fmu").write_bytes(plant_fmu.read_bytes())
+    d["plant"] = {"fmu": "plant.fmu", "record": EXTRA_STATES}        # relative to the scenario file
+    f = tmp_path / "sub" / "fmu-plant.toml"
+    f.write_text(_toml(d))
+    sc = load_scenario_file(f)
+    traj = simulate(sc, make_controller("mmftcs", sc.vehicle, sc.Ts))
+    assert traj.meta["plant"] == "fmu:MmftcPlant" and len(traj) == len(native) == 30
+    assert set(traj.names) == set(native.names)
+    for n in native.names:
+        if n == "ctrl_us":
+            continue
+        np.testing.assert_allclose(traj[n], native[n], rtol=1e-9, atol=1e-12, err_msg=n)
+
+
+def test_exported_controller_in_closed_loop_gives_the_native_commands(mmftcs_fmu):
+    sc = parse_scenario(_short())
+    native = simulate(sc, make_controller("mmftcs", sc.vehicle, sc.Ts))
+    for start in ({}, {"internal_reference": False}):
+        ctrl = FMUController(mmftcs_fmu, sc.Ts, start=start)
+        traj = simulate(sc, ctrl)
+        for n in ("u_delta_f", "u_delta_r", "u_T_fl", "u_T_fr", "u_T_rl", "u_T_rr", "ctrl_status", "gamma"):
+            np.testing.assert_allclose(traj[n], native[n], rtol=1e-9, atol=1e-12, err_msg=f"{n} {start}")
+        ctrl.close()
+
+
+def test_exported_controller_parameters_change_it(tmp_path):
+    sc = parse_scenario(_short(duration=1.0))
+    fmu = export_controller_fmu("mpc", tmp_path / "mpc.fmu", params={"F": 50.0})
+    native = simulate(sc, make_controller("mpc", sc.vehicle, sc.Ts, F=50.0))
+    via = simulate(sc, FMUController(fmu, sc.Ts))
+    np.testing.assert_allclose(via["u_T_fl"], native["u_T_fl"], rtol=1e-9, atol=1e-12)
+    other = simulate(sc, FMUController(fmu, sc.Ts, start={"F": 10.0}))     # the default F
+    default = simulate(sc, make_controller("mpc", sc.vehicle, sc.Ts))
+    np.testing.assert_allclose(other["u_T_fl"], default["u_T_fl"], rtol=1e-9, atol=1e-12)
+
+
+def test_fmpy_simulates_the_exported_controller_alone(mmftcs_fmu):
+    res = fmpy.simulate_fmu(str(mmftcs_fmu), stop_time=0.5, start_values={"v": 20.0, "v_ref": 20.0})
+    assert len(res) == 11 and np.all(np.isfinite(res["T_fl"]))
+
+
+def _toml(d: dict) -> str:
+    """A small TOML writer for the scenario dicts of these tests."""
+    def val(v):
+        if isinstance(v, str):
+            return json.dumps(v)
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, (list, tuple)):
+            return "[" + ", ".join(val(x) for x in v) + "]"
+        if isinstance(v, dict):
+            return "{ " + ", ".join(f"{json.dumps(k)} = {val(x)}" for k, x in v.items()) + " }"
+        return repr(v)
+    lines = [f"{k} = {val(v)}" for k, v in d.items() if not isinstance(v, dict)
+             and not (isinstance(v, list) and v and isinstance(v[0], dict))]
+    for k, v in d.items():
+        if isinstance(v, dict):
+            lines.append(f"[{k}]")
+            lines += [f"{json.dumps(kk)} = {val(x)}" for kk, x in v.items()]
+        elif isinstance(v, list) and v and isinstance(v[0], dict):
+            for item in v:
+                lines.append(f"[[{k}]]")
+                lines += [f"{json.dumps(kk)} = {val(x)}" for kk, x in item.items()]
+    return "\n".join(lines) + "\n"
+
+
+@pytest.mark.parametrize("plant,needle", [
+    ({"outputs": {"vx": "v_long"}}, "outputs.vx = 'v_long': no such variable"),
+    ({"outputs": {"vx": "preset"}}, "outputs.vx = 'preset' is a String variable: must be Real"),
+    ({"inputs": {"T_fl": "X"}}, "inputs.T_fl = 'X' has causality 'output': must be input"),
+    ({"outputs": {"speed": "vx"}}, "outputs.speed: not an mmftc output"),
+    ({"record": ["nope"]}, "record: 'nope': no such variable"),
+    ({"start": {"preset": 3.0}}, "start.preset = 3.0: the FMU variable is a String"),
+])
+def test_a_bad_mapping_is_exit_2_naming_the_variable(plant_fmu, tmp_path, capsys, plant, needle):
+    d = _short(duration=0.2)
+    d["plant"] = {"fmu": str(plant_fmu), **plant}
+    f = tmp_path / "bad.toml"
+    f.write_text(_toml(d))
+    rc = main(["run", str(f), "--controller", "passive", "--out", str(tmp_path / "o"), "--no-figure", "-q"])
+    err = capsys.readouterr().err
+    assert rc == 2 and needle in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_missing_fmu_file_and_an_unknown_plant_key_are_user_errors(tmp_path):
+    with pytest.raises(UserInputError, match="no such file"):
+        d = _short(duration=0.2)
+        d["plant"] = {"fmu": str(tmp_path / "none.fmu")}
+        simulate(parse_scenario(d), make_controller("passive", parse_scenario(d).vehicle, 0.05))
+    d = _short(duration=0.2)
+    d["plant"] = {"fmu": "x.fmu", "mapping": {}}
+    with pytest.raises(UserInputError, match="plant.mapping: is not a known field"):
+        parse_scenario(d)
+
+
+def test_export_fmu_command_line(tmp_path, capsys):
+    out = tmp_path / "mmftcs.fmu"
+    assert main(["export-fmu", "--controller", "mmftcs", "--set", "horizon=3", "--out", str(out)]) == 0
+    assert "needs mmftc installed" in capsys.readouterr().out
+    md = fmpy.read_model_description(str(out), validate=True)
+    assert next(v for v in md.modelVariables if v.name == "horizon").start == "3"
+    assert main(["export-fmu", "--plant", "--preset", "ddev-midsize", "--out", str(tmp_path / "p.fmu")]) == 0
+    assert validate_fmu(str(tmp_path / "p.fmu")) == []
+    for argv, needle in ((["--controller", "nope"], "unknown controller 'nope'"),
+                         (["--controller", "mmftcs", "--set", "horizon=0"], "horizon = 0 is not allowed"),
+                         (["--plant", "--preset", "nope"], "unknown vehicle preset"),
+                         ([], "exactly one of --controller NAME and --plant")):
+        assert main(["export-fmu", *argv, "--out", str(tmp_path / "x.fmu")]) == 2
+        assert needle in capsys.readouterr().err
+    assert main(["export-fmu", "--plant", "--out", str(tmp_path / "x.zip")]) == 2
+    assert not (tmp_path / "x.fmu").exists() and not list(tmp_path.glob(".*partial*"))
