@@ -282,6 +282,10 @@ class ClosedLoop:
         self.k = 0
         self.reason, self.t_div = "", None
         self._now = None
+        self.sensed: Sensed | None = None
+        """The last ``observe``'s true and measured quantities (and ``ref``, ``true_mode``)."""
+        self.ref: np.ndarray | None = None
+        self.true_mode: int | None = None
 
     @property
     def n_steps(self) -> int:
@@ -307,6 +311,7 @@ class ClosedLoop:
                           delta_driver=drive.delta_driver, mu=drive.mu, u_prev=self.u_cmd_prev.copy(),
                           ax=sensed.ax_m, ay=sensed.ay_m, mode_signal=mode)
         self._now = (t, drive, fault, mode, sensed, ref)
+        self.sensed, self.ref, self.true_mode = sensed, ref, mode
         return obs
 
     def advance(self, ctrl: Control) -> str:

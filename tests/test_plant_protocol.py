@@ -1,0 +1,92 @@
+"""The plant protocol: the 8DOF plant implements it, and simulate() drives any plant that does."""
+
+import numpy as np
+import pytest
+
+from mmftc.control.registry import make_controller
+from mmftc.sim.loop import ClosedLoop, control, simulate
+from mmftc.sim.scenario import load_scenario
+from mmftc.vehicle.plant import PLANT_STATE_NAMES, Plant
+from mmftc.vehicle.protocol import KINEMATIC_STATE_NAMES, PlantProtocol, check_plant
+
+
+def _short(name="single-wheel-stuck-20", steps=40):
+    sc = load_scenario(name)
+    return type(sc)(spec=sc.spec.model_copy(update={"steps": steps, "duration": None}), vehicle=sc.vehicle,
+                    steer=sc.steer, faults=sc.faults, source=sc.source)
+
+
+def test_the_8dof_plant_is_a_plant():
+    p = Plant(load_scenario("step-steer-20").vehicle)
+    assert isinstance(p, PlantProtocol)
+    check_plant(p)
+    assert p.state_names == PLANT_STATE_NAMES and p.state_names[:6] == KINEMATIC_STATE_NAMES
+
+
+class Wrapped:
+    """Another plant: the 8DOF one behind the protocol only, keeping its own run state and
+    recording fewer columns."""
+
+    def __init__(self, vehicle):
+        self._p = Plant(vehicle)
+        self.state_names = PLANT_STATE_NAMES[:6] + ("phi",)
+        self.steps = 0
+
+    def initial_state(self, speed):
+        self._s = self._p.initial_state(speed)
+        return self._s[:7].copy()
+
+    def step(self, s, u, mu, dt):
+        self.steps += 1
+        self._s = self._p.step(self._s, u, mu, dt)
+        return self._s[:7].copy()
+
+    def measure(self, s, u):
+        return self._p.measure(self._s, u)
+
+    def accelerations(self, s, u, mu):
+        return self._p.accelerations(self._s, u, mu)
+
+    def vertical_loads(self, s):
+        return self._p.vertical_loads(self._s)
+
+
+def test_simulate_runs_any_plant_of_the_protocol():
+    sc = _short()
+    native = simulate(sc, make_controller("mpc", sc.vehicle, sc.Ts))
+    plant = Wrapped(sc.vehicle)
+    other = simulate(sc, make_controller("mpc", sc.vehicle, sc.Ts), plant=plant)
+    assert plant.steps == len(other) == len(native)
+    assert "w_fl" not in other and other.meta["plant"] == "Wrapped"
+    for n in ("X", "gamma", "phi", "beta", "kappa_fl", "u_T_fl", "act_T_fl", "Fz_fl"):
+        assert np.array_equal(other[n], native[n]), n
+
+
+def test_a_plant_without_the_protocol_is_named():
+    class Half:
+        state_names = ("X",)
+
+        def initial_state(self, v):
+            return np.zeros(1)
+    sc = _short()
+    with pytest.raises(TypeError, match="lacks step, measure, accelerations, vertical_loads"):
+        simulate(sc, make_controller("passive", sc.vehicle, sc.Ts), plant=Half())
+    bad = Wrapped(sc.vehicle)
+    bad.state_names = ("vx", "vy")
+    with pytest.raises(TypeError, match="must begin with X, Y, psi, vx, vy, gamma"):
+        check_plant(bad)
+
+
+def test_closed_loop_step_by_step_is_simulate():
+    sc = _short(steps=20)
+    ctrl = make_controller("mmftcs", sc.vehicle, sc.Ts)
+    ref = simulate(sc, ctrl)
+    loop = ClosedLoop(sc)
+    ctrl.reset()
+    while not loop.done:
+        loop.advance(control(ctrl, loop.observe(), loop.u_cmd_prev))
+    traj = loop.trajectory(ctrl)
+    assert traj.names == ref.names and len(traj) == 20
+    for n in traj.names:
+        if n != "ctrl_us":
+            assert np.array_equal(traj[n], ref[n], equal_nan=True), n
