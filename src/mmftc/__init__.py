@@ -26,6 +26,7 @@ from mmftc.sim.scenario import Scenario, load_scenario, shipped_scenarios  # noq
 from mmftc.sim.trajectory import Trajectory  # noqa: E402
 from mmftc.vehicle.model import ModelParams  # noqa: E402
 from mmftc.vehicle.plant import Plant, PlantConfig  # noqa: E402
+from mmftc.vehicle.protocol import PlantProtocol  # noqa: E402
 from mmftc.vehicle.reference import ReferenceConfig, reference  # noqa: E402
 
 __all__ = [
@@ -35,6 +36,6 @@ __all__ = [
     "FaultSchedule", "ModeSchedule", "loss_of_effectiveness", "offset", "stuck", "ActuatorLimits",
     "MagicFormula", "StabilityLimits", "TyreParams", "Vehicle", "VehicleParams", "surface",
     "vehicle_preset", "LoopConfig", "simulate", "compute_metrics", "Scenario", "load_scenario",
-    "shipped_scenarios", "Trajectory", "ModelParams", "Plant", "PlantConfig", "ReferenceConfig",
+    "shipped_scenarios", "Trajectory", "ModelParams", "Plant", "PlantConfig", "PlantProtocol", "ReferenceConfig",
     "reference",
 ]
