@@ -158,6 +158,8 @@ def test_export_fmu_command_line(tmp_path, capsys):
     assert "needs mmftc installed" in capsys.readouterr().out
     md = fmpy.read_model_description(str(out), validate=True)
     assert next(v for v in md.modelVariables if v.name == "horizon").start == "3"
+    res = fmpy.simulate_fmu(str(out), stop_time=0.2)
+    assert len(res) == 5 and np.all(np.isfinite(res["delta_f"]))
     assert main(["export-fmu", "--plant", "--preset", "ddev-midsize", "--out", str(tmp_path / "p.fmu")]) == 0
     assert validate_fmu(str(tmp_path / "p.fmu")) == []
     for argv, needle in ((["--controller", "nope"], "unknown controller 'nope'"),

@@ -90,3 +90,18 @@ def test_closed_loop_step_by_step_is_simulate():
     for n in traj.names:
         if n != "ctrl_us":
             assert np.array_equal(traj[n], ref[n], equal_nan=True), n
+
+
+def test_the_plant_table_without_fmpy_or_without_fmu_is_a_user_error(monkeypatch):
+    import sys
+
+    from mmftc.errors import UserInputError
+    from mmftc.sim.scenario import parse_scenario, read_toml, shipped_dir
+
+    d = read_toml(shipped_dir() / "step-steer-20.toml")
+    with pytest.raises(UserInputError, match="plant: Value error, the mapping tables need fmu"):
+        parse_scenario({**d, "plant": {"outputs": {"vx": "v"}}})
+    sc = parse_scenario({**d, "plant": {"fmu": "car.fmu"}})
+    monkeypatch.setitem(sys.modules, "fmpy", None)
+    with pytest.raises(UserInputError, match=r"\[plant\] fmu needs FMPy: pip install 'mmftc\[fmi\]'"):
+        simulate(sc, make_controller("passive", sc.vehicle, sc.Ts))

@@ -186,6 +186,13 @@ class PlantSpec(_Spec):
     step_size: float | None = Field(None, gt=0.0, le=1.0,
                                     description="FMU communication step, s (default: Ts; must divide Ts)")
 
+    @model_validator(mode="after")
+    def _needs_fmu(self):
+        if self.fmu is None and (self.inputs or self.outputs or self.parameters or self.start or self.record
+                                 or self.step_size is not None):
+            raise ValueError("the mapping tables need fmu = \"path/to/plant.fmu\"")
+        return self
+
 
 class ModeSpec(_Spec):
     start: float = Field(ge=0.0, description="s")
