@@ -53,14 +53,14 @@ def test_mu_table():
     ({**BASE, "vehicle": {"body": {"m": -5}}}, "VehicleParams.m = -5"),
     ({**BASE, "vehicle": {"body": {"mass": 1500}}}, "vehicle.body.mass is not a field"),
     ({**BASE, "modes": [{"start": 0, "mode": 9}]}, "modes.0.mode"),
-    ({**BASE, "modes": [{"start": 1.0, "mode": 2}]}, "must start at 0"),
+    ({**BASE, "modes": [{"start": 0.2, "mode": 2}]}, "must start at 0"),
     ({**BASE, "faults": [{"actuators": ["T_fx"], "kind": "offset"}]}, "unknown actuator 'T_fx'"),
     ({**BASE, "road": {"mu_right": 2.0}}, "road.mu_right"),
     ({**BASE, "sensors": {"gamma": -0.1}}, "sensors.gamma"),
     ({**BASE, "sensors": {"seed": 1, "yaw": 0.1}}, "sensors.yaw: is not a known field"),
     ({**BASE, "faults": [{"actuators": "T_fl", "kind": "loss_of_effectiveness", "sigma": 1.2}]}, "faults.0.sigma"),
     ({**BASE, "faults": [{"actuators": "T_fl", "kind": "offset", "delta": 1, "start": 0, "end": 2},
-                         {"actuators": "motors", "kind": "offset", "delta": 1, "start": 1}]}, "overlaps on T_fl"),
+                         {"actuators": "motors", "kind": "offset", "delta": 1, "start": 0.2}]}, "overlaps on T_fl"),
 ])
 def test_bad_scenarios_are_rejected_naming_the_field(data, expect):
     with pytest.raises(UserInputError) as e:

@@ -32,7 +32,21 @@ def format_validation_error(error, source: str, what: str) -> str:
     for err in error.errors():
         loc = ".".join(str(p) for p in err["loc"]) or "(top level)"
         msg = "is not a known field" if err["type"] == "extra_forbidden" else err["msg"]
+        if msg.startswith("Value error, "):
+            msg = msg[len("Value error, "):]
         inp = err.get("input")
-        shown = "" if err["type"] == "missing" or isinstance(inp, dict) else f" (got {inp!r})"
+        shown = "" if err["type"] == "missing" or isinstance(inp, dict) else f" (got {_short_repr(inp)})"
         parts.append(f"{loc}: {msg}{shown}")
+    if len(parts) > 5:
+        parts = parts[:5] + [f"and {len(parts) - 5} more"]
     return f"{source}: invalid {what}: " + "; ".join(parts)
+
+
+def _short_repr(value, limit: int = 60) -> str:
+    """``repr(value)`` cut to ``limit`` characters (a deep or long value stays one short line)."""
+    try:
+        text = repr(value)
+    except RecursionError:
+        text = f"<a deeply nested {type(value).__name__}>"
+    text = text.replace("\n", " ")
+    return text if len(text) <= limit else text[:limit - 3] + "..."

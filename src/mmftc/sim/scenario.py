@@ -46,46 +46,92 @@ field names say so), everything else SI.  Example (the shipped files are in
 from __future__ import annotations
 
 import math
+import os
 import tomllib
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
+from pydantic_core import PydanticCustomError
 
 from mmftc.errors import UnknownNameError, UserInputError, format_validation_error
 from mmftc.faults import FaultEvent, FaultPlan, ModeSchedule, resolve_actuators
 from mmftc.params import Vehicle, check_friction, override, vehicle_preset
 from mmftc.sim import manoeuvres
+from mmftc.userfiles import read_user_toml
+
+# Bounds that make every accepted scenario finish in bounded time and memory (docs/scenarios.md).
+TS_MIN, TS_MAX = 0.001, 1.0
+"""The control period, s."""
+MAX_DURATION = 600.0
+"""The longest run, s."""
+MAX_STEPS = 20_000
+"""The most control steps of one run (given as ``steps`` or as ``duration / Ts``); the plant takes
+at most ``PlantConfig.max_substeps`` (2000) RK4 substeps per step, and a record row is ~8 kB."""
+MAX_TABLE = 10_000
+"""The longest steer table or list of path points."""
+MAX_MU_TABLE = 1_000
+"""The longest friction table."""
+MAX_EVENTS = 100
+"""The most [[modes]] and the most [[faults]] entries."""
+MAX_TIME = 1e6
+"""Largest time (start, end, table times), s."""
+
+
+def _kind(v) -> str:
+    if isinstance(v, bool):
+        return "a boolean"
+    return {str: "a string", list: "an array", tuple: "an array", dict: "a table",
+            type(None): "empty"}.get(type(v), type(v).__name__)
+
+
+def _number(v):
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise PydanticCustomError("number_type", "must be a number, not {kind}", {"kind": _kind(v)})
+    return v
+
+
+def _integer(v):
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise PydanticCustomError("int_type", "must be an integer, not {kind}", {"kind": _kind(v)})
+    return v
+
+
+Num = Annotated[float, BeforeValidator(_number)]
+"""A finite number (the models refuse NaN and infinities); a boolean or a string is refused."""
+Int = Annotated[int, BeforeValidator(_integer)]
+"""An integer; a boolean or a string is refused."""
+Time = Annotated[float, BeforeValidator(_number), Field(ge=0.0, le=MAX_TIME)]
 
 
 class _Spec(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class VehicleSpec(_Spec):
     preset: str = "ddev-midsize"
     surface: str = "dry"
-    body: dict[str, float] = Field(default_factory=dict)
-    limits: dict[str, float] = Field(default_factory=dict)
-    stability: dict[str, float] = Field(default_factory=dict)
+    body: dict[str, Num] = Field(default_factory=dict)
+    limits: dict[str, Num] = Field(default_factory=dict)
+    stability: dict[str, Num] = Field(default_factory=dict)
 
 
 class SpeedSpec(_Spec):
-    initial: float = Field(20.0, gt=0.0, le=80.0, description="initial speed, m/s")
-    target: float | None = Field(None, ge=0.0, le=80.0, description="target speed, m/s (default: initial)")
+    initial: Num = Field(20.0, gt=0.0, le=80.0, description="initial speed, m/s")
+    target: Num | None = Field(None, ge=0.0, le=80.0, description="target speed, m/s (default: initial)")
 
 
 class RoadSpec(_Spec):
-    mu: float | None = Field(None, gt=0.0, le=1.5, description="road friction (default: the surface's)")
-    mu_table: list[tuple[float, float]] | None = Field(
-        None, description="[[time, mu], ...], held between entries")
-    mu_right: float | None = Field(None, gt=0.0, le=1.5,
+    mu: Num | None = Field(None, gt=0.0, le=1.5, description="road friction (default: the surface's)")
+    mu_table: list[tuple[Time, Num]] | None = Field(
+        None, max_length=MAX_MU_TABLE, description="[[time, mu], ...], held between entries")
+    mu_right: Num | None = Field(None, gt=0.0, le=1.5,
                                    description="split-mu: the friction under the right wheels (mu or "
                                                "mu_table is then the left side's)")
-    split_start: float = Field(0.0, ge=0.0, description="time from which mu_right applies, s")
+    split_start: Num = Field(0.0, ge=0.0, le=MAX_TIME, description="time from which mu_right applies, s")
 
     @model_validator(mode="after")
     def _one(self):
@@ -104,27 +150,29 @@ class RoadSpec(_Spec):
 
 class SteerSpec(_Spec):
     kind: Literal["constant", "step", "sine", "table", "sine_with_dwell", "path"] = "constant"
-    angle_deg: float = Field(0.0, ge=-90.0, le=90.0, description="amplitude, degrees")
-    start: float = Field(0.0, ge=0.0, description="s")
-    rise_time: float = Field(0.15, ge=0.0, description="ramp time of a step, or of a sine's offset, s")
-    frequency: float | None = Field(None, gt=0.0, le=20.0, description="sine frequency, Hz (sine_with_dwell: 0.7)")
-    dwell: float = Field(0.5, ge=0.0, le=10.0, description="sine_with_dwell: the dwell, s")
-    cycles: float | None = Field(None, gt=0.0)
-    offset_deg: float = Field(0.0, ge=-90.0, le=90.0)
-    table: list[tuple[float, float]] | None = Field(None, description="[[time, angle_deg], ...]")
+    angle_deg: Num = Field(0.0, ge=-90.0, le=90.0, description="amplitude, degrees")
+    start: Num = Field(0.0, ge=0.0, le=MAX_TIME, description="s")
+    rise_time: Num = Field(0.15, ge=0.0, le=MAX_TIME, description="ramp time of a step, or of a sine's offset, s")
+    frequency: Num | None = Field(None, gt=0.0, le=20.0, description="sine frequency, Hz (sine_with_dwell: 0.7)")
+    dwell: Num = Field(0.5, ge=0.0, le=10.0, description="sine_with_dwell: the dwell, s")
+    cycles: Num | None = Field(None, gt=0.0, le=1e6)
+    offset_deg: Num = Field(0.0, ge=-90.0, le=90.0)
+    table: list[tuple[Time, Annotated[Num, Field(ge=-90.0, le=90.0)]]] | None = Field(
+        None, max_length=MAX_TABLE, description="[[time, angle_deg], ...]")
     unit: Literal["road_wheel", "handwheel"] = "road_wheel"
     # kind = "path": a pure-pursuit driver follows a path (mmftc.sim.paths)
     path: Literal["iso3888-2", "circle", "points"] | None = Field(
         None, description="kind = 'path': the ISO 3888-2 lane change, a circle, or your points")
     direction: Literal["left", "right"] = "left"
-    radius: float | None = Field(None, gt=0.0, le=10_000.0, description="path = 'circle': radius, m")
-    points: list[tuple[float, float]] | None = Field(None, description="path = 'points': [[x, y], ...], m")
-    approach: float | None = Field(None, ge=0.0, le=1000.0,
+    radius: Num | None = Field(None, gt=0.0, le=10_000.0, description="path = 'circle': radius, m")
+    points: list[tuple[Annotated[Num, Field(ge=-1e5, le=1e5)], Annotated[Num, Field(ge=-1e5, le=1e5)]]] | None = Field(
+        None, max_length=MAX_TABLE, description="path = 'points': [[x, y], ...], m")
+    approach: Num | None = Field(None, ge=0.0, le=1000.0,
                                    description="straight before the track or circle, m")
-    extension: float = Field(1.5, ge=0.0, le=6.0,
+    extension: Num = Field(1.5, ge=0.0, le=6.0,
                              description="iso3888-2: how far the lane change reaches into each lane, m")
-    preview_time: float = Field(0.8, gt=0.0, le=5.0, description="driver preview time, s")
-    min_preview: float = Field(4.0, gt=0.0, le=100.0, description="driver's shortest preview distance, m")
+    preview_time: Num = Field(0.8, gt=0.0, le=5.0, description="driver preview time, s")
+    min_preview: Num = Field(4.0, gt=0.0, le=100.0, description="driver's shortest preview distance, m")
 
     @model_validator(mode="after")
     def _needs(self):
@@ -152,13 +200,13 @@ class SensorSpec(_Spec):
     """Gaussian measurement noise (standard deviations, SI units); the controller sees the noisy
     values, the record keeps the truth and the measurement (columns meas_*)."""
 
-    seed: int = Field(0, ge=0)
-    beta: float = Field(0.0, ge=0.0, description="rad")
-    gamma: float = Field(0.0, ge=0.0, description="rad/s")
-    alpha: float = Field(0.0, ge=0.0, description="rad, each axle's slip angle")
-    kappa: float = Field(0.0, ge=0.0, description="each wheel's slip ratio")
-    speed: float = Field(0.0, ge=0.0, description="m/s")
-    acceleration: float = Field(0.0, ge=0.0, description="m/s^2, each of ax and ay")
+    seed: Int = Field(0, ge=0, le=2**63 - 1)
+    beta: Num = Field(0.0, ge=0.0, le=1.0, description="rad")
+    gamma: Num = Field(0.0, ge=0.0, le=3.0, description="rad/s")
+    alpha: Num = Field(0.0, ge=0.0, le=1.0, description="rad, each axle's slip angle")
+    kappa: Num = Field(0.0, ge=0.0, le=1.0, description="each wheel's slip ratio")
+    speed: Num = Field(0.0, ge=0.0, le=20.0, description="m/s")
+    acceleration: Num = Field(0.0, ge=0.0, le=50.0, description="m/s^2, each of ax and ay")
 
     @property
     def any(self) -> bool:
@@ -166,39 +214,60 @@ class SensorSpec(_Spec):
 
 
 class ModeSpec(_Spec):
-    start: float = Field(ge=0.0, description="s")
-    mode: int = Field(ge=1, le=8)
+    start: Time = Field(description="s")
+    mode: Int = Field(ge=1, le=8)
 
 
 class FaultSpec(_Spec):
     actuators: list[str] | str
     kind: Literal["loss_of_effectiveness", "offset", "stuck"]
-    start: float = Field(0.0, ge=0.0)
-    end: float | None = None
-    sigma: float = Field(1.0, ge=0.0, le=1.0)
-    delta: float = 0.0
-    value: float | None = None
+    start: Time = 0.0
+    end: Time | None = None
+    sigma: Num = Field(1.0, ge=0.0, le=1.0)
+    delta: Num = Field(0.0, ge=-1e6, le=1e6)
+    value: Num | None = Field(None, ge=-1e6, le=1e6)
 
 
 class ScenarioSpec(_Spec):
     name: str = Field(min_length=1)
     description: str = ""
-    Ts: float = Field(0.05, gt=0.0, le=1.0, description="control period, s")
-    steps: int | None = Field(None, ge=1, le=10_000_000)
-    duration: float | None = Field(None, gt=0.0)
+    Ts: Num = Field(0.05, ge=TS_MIN, le=TS_MAX, description="control period, s")
+    steps: Int | None = Field(None, ge=1, le=MAX_STEPS)
+    duration: Num | None = Field(None, gt=0.0, le=MAX_DURATION)
     vehicle: VehicleSpec = Field(default_factory=VehicleSpec)
     speed: SpeedSpec = Field(default_factory=SpeedSpec)
     road: RoadSpec = Field(default_factory=RoadSpec)
     steer: SteerSpec = Field(default_factory=SteerSpec)
-    modes: list[ModeSpec] = Field(default_factory=list)
-    faults: list[FaultSpec] = Field(default_factory=list)
+    modes: list[ModeSpec] = Field(default_factory=list, max_length=MAX_EVENTS)
+    faults: list[FaultSpec] = Field(default_factory=list, max_length=MAX_EVENTS)
     sensors: SensorSpec = Field(default_factory=SensorSpec)
 
     @model_validator(mode="after")
     def _length(self):
         if (self.steps is None) == (self.duration is None):
             raise ValueError("give exactly one of steps and duration")
+        if self.duration is not None:
+            n = round(self.duration / self.Ts)
+            if n < 1:
+                raise ValueError(f"duration = {self.duration!r} s is shorter than half a control period "
+                                 f"(Ts = {self.Ts!r} s): the run would have no step; allowed: at least Ts")
+            if n > MAX_STEPS:
+                raise ValueError(f"duration / Ts = {self.duration!r} / {self.Ts!r} = {n} steps: at most "
+                                 f"{MAX_STEPS} steps are allowed")
+        last = (self.n_steps - 1) * self.Ts       # the time of the run's last sample
+        for what, items in (("modes", self.modes), ("faults", self.faults)):
+            for i, m in enumerate(items):
+                if m.start > last + 1e-9:
+                    raise ValueError(f"{what}[{i}].start = {m.start!r} s is after the run's last sample "
+                                     f"({last:g} s): it would never be active; allowed: start <= {last:g} s")
         return self
+
+    @property
+    def n_steps(self) -> int:
+        """Control steps of the run."""
+        if self.steps is not None:
+            return self.steps
+        return int(round(self.duration / self.Ts))
 
 
 @dataclass(frozen=True)
@@ -225,9 +294,7 @@ class Scenario:
 
     @property
     def n_steps(self) -> int:
-        if self.spec.steps is not None:
-            return self.spec.steps
-        return int(round(self.spec.duration / self.spec.Ts))
+        return self.spec.n_steps
 
     @property
     def initial_speed(self) -> float:
@@ -338,16 +405,9 @@ def parse_scenario(data: dict, source: str = "<memory>") -> Scenario:
 
 
 def read_toml(path: str | Path, what: str = "scenario") -> dict:
-    """A TOML file as a dict; an unreadable file or bad TOML is a UserInputError naming the file."""
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as e:
-        raise UserInputError(f"cannot read {what} file {path}: {e.strerror}") from None
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise UserInputError(f"{path}: not valid TOML: {e}") from None
+    """A TOML file as a dict; a file that is not a regular UTF-8 TOML file of sane size and depth
+    (``mmftc.userfiles``) is a UserInputError naming the file."""
+    return read_user_toml(path, what)
 
 
 def load_scenario_file(path: str | Path) -> Scenario:
@@ -369,8 +429,13 @@ def shipped_scenarios() -> dict[str, str]:
     return out
 
 
-def load_scenario(name_or_path: str) -> Scenario:
+def load_scenario(name_or_path: str | os.PathLike) -> Scenario:
     """A shipped scenario by name, or a scenario file by path."""
+    if not isinstance(name_or_path, (str, os.PathLike)):
+        raise TypeError(f"load_scenario(name_or_path): a shipped scenario name or a file path (str or path), "
+                        f"not {type(name_or_path).__name__}")
+    if str(name_or_path) == "":
+        raise UserInputError("scenario: the name is empty; give a shipped name (mmftc scenarios) or a TOML file")
     p = Path(name_or_path)
     if p.suffix == ".toml" or p.exists():
         return load_scenario_file(p)
