@@ -17,7 +17,7 @@ SRC = Path(mmftc.__file__).resolve().parent
 
 # lowest first; a module may import its own layer and the ones below
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("mmftc._version", "mmftc._jit", "mmftc.errors", "mmftc.atomic", "mmftc.params"),
+    ("mmftc._version", "mmftc._jit", "mmftc.errors", "mmftc.atomic", "mmftc.userfiles", "mmftc.params"),
     ("mmftc.vehicle",),
     ("mmftc.faults",),
     ("mmftc.recognizer",),

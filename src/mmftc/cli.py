@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -26,6 +27,31 @@ from pathlib import Path
 from mmftc.errors import UserInputError
 
 EXIT_USER_ERROR = 2
+EXIT_INTERRUPTED = 130
+EXIT_TERMINATED = 143
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, handled like Ctrl-C (the same clean stop), with exit status 143."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated()
+
+
+def _warn(msg: str) -> None:
+    print(f"mmftc: warning: {msg}", file=sys.stderr)
+
+
+def _staged(args):
+    """The output folder of a command, checked before any work (``atomic.StagedFolder``)."""
+    from mmftc.atomic import StagedFolder
+    return StagedFolder(args.out, force=getattr(args, "force", False))
+
+
+def _say_replaced(staged) -> None:
+    if staged.replaced:
+        print(f"  replaced the earlier results in {staged.final} (--force)")
 
 
 def _progress_bar(label: str, stream=None):
@@ -82,17 +108,28 @@ def _settings_for(names: list[str], settings: list[str]) -> dict[str, dict]:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from mmftc.control.registry import entry, make_controller, parse_settings
-    from mmftc.report.figures import plot_run
-    from mmftc.sim.loop import simulate
-    from mmftc.sim.metrics import run_metrics
     from mmftc.sim.scenario import load_scenario
-    from mmftc.sim.trajectory import atomic_write_json
 
     entry(args.controller)
     params = parse_settings(args.controller, args.set)
     scenario = load_scenario(args.scenario)
     controller = make_controller(args.controller, scenario.vehicle, scenario.Ts, **params)
-    out = Path(args.out)
+    staged = _staged(args)
+    with staged as tmp:
+        written = _run_into(Path(tmp), scenario, controller, args, params)
+    final = Path(args.out)
+    for p in written:
+        print(f"  wrote {final / Path(p).relative_to(tmp)}")
+    _say_replaced(staged)
+    return 0
+
+
+def _run_into(out: Path, scenario, controller, args, params) -> list[Path]:
+    from mmftc.report.figures import plot_run
+    from mmftc.sim.loop import simulate
+    from mmftc.sim.metrics import run_metrics
+    from mmftc.sim.trajectory import atomic_write_json
+
     progress = None if args.quiet else _progress_bar(f"{scenario.name} / {args.controller}")
     traj = simulate(scenario, controller, progress=progress)
     metrics = run_metrics(traj)     # the contract metrics, qp_fallbacks, invalid_inputs, in_stable_range
@@ -118,16 +155,18 @@ def cmd_run(args: argparse.Namespace) -> int:
           f"alpha_f error max {metrics['alpha_f_error_max']:.4g} rad, "
           f"slip ratio max {metrics['slip_ratio_max']:.4g}, in stable range {metrics['in_stable_range']}, "
           f"QP fallbacks {metrics['qp_fallbacks']}")
-    for p in written:
-        print(f"  wrote {p}")
-    return 0
+    return written
 
 
 def cmd_paper(args: argparse.Namespace) -> int:
     from mmftc.paper import CONTROLLERS, TESTS, run_paper
 
+    from mmftc.sim.scenario import MAX_STEPS
+
     names = _controller_names(args.controllers) if args.controllers else list(CONTROLLERS)
     params = _settings_for(names, args.set)
+    if args.steps is not None and not 1 <= args.steps <= MAX_STEPS:
+        raise UserInputError(f"--steps = {args.steps} is not allowed: must be in [1, {MAX_STEPS}]")
     bars: dict = {}
 
     def progress(label, done, total):
@@ -135,8 +174,9 @@ def cmd_paper(args: argparse.Namespace) -> int:
             bars[label] = _progress_bar(label)
         bars[label](done, total)
 
+    staged = _staged(args)
     summary = run_paper(args.out, names, TESTS, steps=args.steps, progress=None if args.quiet else progress,
-                        params=params)
+                        params=params, staged=staged)
     out = Path(args.out)
     for test, by in summary["tests"].items():
         print(f"{test}: " + "; ".join(
@@ -144,6 +184,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
             f"{'-' if m['mode_accuracy'] is None else format(m['mode_accuracy'], '.2f')}"
             f"{'' if m['stable'] else ', DIVERGED'}" for c, m in by.items()))
     print(f"wrote {out / 'summary.json'}, {out / 'report.md'}, {out / 'figures'}/, {out / 'trajectories'}/")
+    _say_replaced(staged)
     return 0
 
 
@@ -152,6 +193,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
     if args.repeat < 5:
         raise UserInputError(f"--repeat = {args.repeat}: must be >= 5")
+    if args.json is not None:
+        from mmftc.atomic import check_output_file
+        check_output_file(args.json, "--json")
     print_results(run_bench(args.repeat, quick=args.quick), args.json)
     if args.json:
         print(f"wrote {args.json}")
@@ -237,8 +281,14 @@ def cmd_robustness(args: argparse.Namespace) -> int:
     from mmftc.params import check_friction, vehicle_preset
 
     veh = vehicle_preset(args.preset, args.surface)
-    mu = None if args.mu is None else check_friction(args.mu, "--mu")
+    try:
+        mu = None if args.mu is None else check_friction(args.mu, "--mu")
+    except ValueError as e:
+        raise UserInputError(str(e)) from None
     speeds = _float_list(args.speeds, "--speeds", low=2.0, high=80.0)
+    if args.json is not None:
+        from mmftc.atomic import check_output_file
+        check_output_file(args.json, "--json")
     rows = robustness_report(veh, Ts=0.05, speeds=speeds, mu=mu)
     print("Robustness of each mode's LQR-MPC design (Section 3.3), Ts = 0.05 s, scaled coordinates")
     print(f"{'mode':>4} {'speed':>6} {'mu':>5} {'phi min eig':>12} {'phi max eig':>12} "
@@ -257,11 +307,23 @@ def cmd_robustness(args: argparse.Namespace) -> int:
 
 
 def cmd_modes(args: argparse.Namespace) -> int:
+    names = _controller_names(args.controllers)
+    if args.duration <= args.onset:
+        raise UserInputError(f"--duration = {args.duration:g} s is not allowed with --onset = {args.onset:g} s: "
+                             "the run must last past the mode onset (--duration > --onset)")
+    staged = _staged(args)
+    with staged as tmp:
+        _modes_into(Path(tmp), names, args)
+    out = Path(args.out)
+    print(f"wrote {out / 'modes.md'} and {out / 'modes.json'}")
+    _say_replaced(staged)
+    return 0
+
+
+def _modes_into(out: Path, names, args) -> None:
     from mmftc.sim.trajectory import atomic_write_json, atomic_write_text
     from mmftc.studies import mode_hold_markdown, mode_hold_study
 
-    names = _controller_names(args.controllers)
-    out = Path(args.out)
     progress = None if args.quiet else _progress_bar("modes", )
     rows = mode_hold_study(names, speed=args.speed, steer_deg=args.steer_deg, onset=args.onset,
                            duration=args.duration, progress=progress)
@@ -272,14 +334,15 @@ def cmd_modes(args: argparse.Namespace) -> int:
     atomic_write_text(out / "modes.md", header + md)
     atomic_write_json(out / "modes.json", rows)
     print(header + md)
-    print(f"wrote {out / 'modes.md'} and {out / 'modes.json'}")
-    return 0
 
 
 def cmd_modeset(args: argparse.Namespace) -> int:
     from mmftc.calibration import Calibration, build_modeset, write_modeset
 
+    from mmftc.atomic import check_output_file
+
     _controller_names(args.controller)
+    check_output_file(args.out)
     cal = Calibration(controller=args.controller, speed=args.speed, steer_deg=args.steer_deg)
     progress = None if args.quiet else _progress_bar("modeset")
     ms = build_modeset(cal, progress)
@@ -296,11 +359,44 @@ def cmd_modeset(args: argparse.Namespace) -> int:
 
 def cmd_recognition(args: argparse.Namespace) -> int:
     from mmftc.recognizer.recognizer import FuzzyRecognizer
+
+    _controller_names(args.controller)
+    if args.modeset is not None:
+        _check_modeset_file(args.modeset)
+    try:
+        rec = FuzzyRecognizer.from_modeset(args.modeset)
+    except (KeyError, TypeError, ValueError, IndexError) as e:
+        if isinstance(e, UserInputError):
+            raise
+        raise UserInputError(f"--modeset {args.modeset}: not a mode set file ({type(e).__name__}: "
+                             f"{str(e)[:80]})") from None
+    staged = _staged(args)
+    with staged as tmp:
+        _recognition_into(Path(tmp), rec, args)
+    out = Path(args.out)
+    print(f"wrote {out / 'recognition.md'} and {out / 'recognition.json'}")
+    _say_replaced(staged)
+    return 0
+
+
+def _check_modeset_file(path) -> None:
+    """A mode set file is a regular UTF-8 JSON file of sane size (``mmftc.userfiles``)."""
+    import json
+
+    from mmftc.userfiles import read_user_text
+    text = read_user_text(path, "mode set")
+    try:
+        json.loads(text)
+    except RecursionError:
+        raise UserInputError(f"mode set file {path}: nested too deeply") from None
+    except ValueError as e:
+        raise UserInputError(f"mode set file {path}: not valid JSON ({e})") from None
+
+
+def _recognition_into(out: Path, rec, args) -> None:
     from mmftc.sim.trajectory import atomic_write_json, atomic_write_text
     from mmftc.studies import recognition_markdown, recognition_study
 
-    _controller_names(args.controller)
-    rec = FuzzyRecognizer.from_modeset(args.modeset)
     progress = None if args.quiet else _progress_bar("recognition")
     res = recognition_study(rec, args.controller, settle=args.settle, progress=progress,
                             speed=args.speed, steer_deg=args.steer_deg)
@@ -309,12 +405,9 @@ def cmd_recognition(args: argparse.Namespace) -> int:
             f"{args.modeset or 'shipped'}); samples from {2 + args.settle:g} s to 6 s; "
             "rows: true mode, columns: argmax lambda.\n\n")
     md = head + recognition_markdown(res)
-    out = Path(args.out)
     atomic_write_text(out / "recognition.md", md)
     atomic_write_json(out / "recognition.json", res)
     print(md)
-    print(f"wrote {out / 'recognition.md'} and {out / 'recognition.json'}")
-    return 0
 
 
 def _campaign_progress(stream=None):
@@ -342,10 +435,16 @@ def _campaign_progress(stream=None):
 def cmd_campaign(args: argparse.Namespace) -> int:
     from mmftc.campaign import Campaign, load_campaign_file, write_summary
 
-    if args.workers is not None and args.workers < 1:
-        raise UserInputError(f"--workers = {args.workers} is not allowed: must be >= 1")
+    from mmftc.campaign.runner import check_scheduler_address
+
+    if args.workers is not None and not 1 <= args.workers <= 1024:
+        raise UserInputError(f"--workers = {args.workers} is not allowed: must be in [1, 1024]")
+    if args.scheduler is not None:
+        check_scheduler_address(args.scheduler)
+    _check_campaign_out(args.out)
     spec, folder = load_campaign_file(args.spec)
-    camp = Campaign(spec, args.out, folder)
+    camp = Campaign(spec, args.out, folder, warn=_warn)
+    _campaign_folder(camp, args)
     if args.dry_run:
         from collections import Counter
         by = Counter(r.params["family"] for r in camp.runs)
@@ -354,6 +453,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         for fam, n in by.items():
             print(f"  {fam:<24} {n} runs")
         done = len(camp.done_rows()) if (Path(args.out) / "campaign.json").exists() else 0
+        camp.warn_bad_rows()
         if done:
             print(f"  {done} already written in {args.out}")
         return 0
@@ -363,13 +463,19 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     try:
         counts = camp.run(workers=workers, scheduler=args.scheduler, retry_failed=args.retry_failed,
                           progress=None if args.quiet else _campaign_progress())
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:
         done = len(camp.done_rows())
-        print(f"\nmmftc: campaign stopped with {done}/{len(camp.runs)} runs written in {args.out}; "
-              "run the same command again to finish it", file=sys.stderr)
-        return 130
+        print(f"\nmmftc: campaign stopped{' (SIGTERM)' if isinstance(e, Terminated) else ''} with "
+              f"{done}/{len(camp.runs)} runs written in {args.out}; run the same command again to finish it",
+              file=sys.stderr)
+        return EXIT_TERMINATED if isinstance(e, Terminated) else EXIT_INTERRUPTED
     counts["workers"] = "dask" if args.scheduler else workers
     rows = camp.rows()
+    camp.warn_bad_rows()
+    if len(rows) != len(camp.runs):   # a row written now did not read back: never a table that misses a run
+        print(f"mmftc: error: {len(camp.runs) - len(rows)} of {len(camp.runs)} runs have no valid row in "
+              f"{camp.runs_dir}; results.parquet not written: run the same command again", file=sys.stderr)
+        return 1
     written = camp.write_table(csv=args.csv, rows=rows)
     s, more = write_summary(rows, Path(args.out), spec.name, counts, figures=not args.no_figures)
     written += more
@@ -383,6 +489,52 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     for p in written:
         print(f"  wrote {p}")
     return 0
+
+
+def _check_campaign_out(out) -> None:
+    """A campaign's --out, checked before any work: not empty, not a file, writable."""
+    if out is None or str(out).strip() == "":
+        raise UserInputError("--out is empty: give the campaign's output folder")
+    p = Path(out)
+    if (p.exists() or p.is_symlink()) and not p.is_dir():
+        raise UserInputError(f"--out {p} is a file, not a folder: give a folder")
+    probe = p if p.is_dir() else p.absolute().parent
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
+        raise UserInputError(f"--out {p}: cannot write there (permission denied in {probe})")
+    try:
+        import tempfile
+        tempfile.TemporaryDirectory(dir=probe).cleanup()
+    except OSError as e:
+        raise UserInputError(f"--out {p}: cannot write there ({e.strerror or type(e).__name__})") from None
+
+
+def _campaign_folder(camp, args) -> None:
+    """A campaign folder holds one campaign: the same spec resumes; a folder that holds anything
+    else (another campaign, other files) is refused, or with --force replaced whole."""
+    import json
+    import shutil
+    out = Path(args.out)
+    if not out.is_dir() or next(iter(out.iterdir()), None) is None:
+        return
+    same = False
+    try:
+        old = json.loads((out / "campaign.json").read_bytes())
+        same = isinstance(old, dict) and old.get("spec_hash") == camp.hash
+    except (OSError, ValueError):
+        pass
+    if same and not args.force:
+        return
+    if not args.force:
+        what = "a different campaign" if (out / "campaign.json").exists() else "other files"
+        raise UserInputError(f"--out {out} holds {what}: give --force to replace that folder whole, or choose "
+                             "another folder")
+    if args.dry_run:
+        print(f"  --force: {out} would be replaced whole")
+        return
+    shutil.rmtree(out)
+    print(f"  --force: replaced {out} whole; the campaign starts afresh")
 
 
 def _float_list(text: str, name: str, low: float, high: float) -> list[float]:
@@ -417,6 +569,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", "-o", required=True, help="output folder")
     r.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE",
                    help="a controller parameter (repeatable; see 'mmftc controllers --params NAME')")
+    r.add_argument("--force", action="store_true", help="replace a used output folder whole")
     r.add_argument("--no-figure", action="store_true", help="skip the figure")
     r.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_run)
@@ -427,6 +580,7 @@ def build_parser() -> argparse.ArgumentParser:
     pp.add_argument("--steps", type=int, default=None, help="shorten each test to this many samples")
     pp.add_argument("--set", action="append", default=[], metavar="[CONTROLLER:]PARAM=VALUE",
                     help="a controller parameter, for one controller or every one that has it (repeatable)")
+    pp.add_argument("--force", action="store_true", help="replace a used output folder whole")
     pp.add_argument("--quiet", "-q", action="store_true")
     pp.set_defaults(func=cmd_paper)
 
@@ -446,6 +600,8 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("--retry-failed", action="store_true", help="run the runs recorded as failed again")
     cp.add_argument("--no-figures", action="store_true")
     cp.add_argument("--dry-run", action="store_true", help="validate and count the runs, run nothing")
+    cp.add_argument("--force", action="store_true", help="replace a folder that holds anything but this "
+                    "campaign whole, and start afresh")
     cp.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     cp.set_defaults(func=cmd_campaign)
 
@@ -475,6 +631,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="road-wheel step, degrees")
     md.add_argument("--onset", type=_positive("--onset", 0.5, 100.0), default=2.0, help="mode onset, s")
     md.add_argument("--duration", type=_positive("--duration", 1.0, 200.0), default=6.0, help="s")
+    md.add_argument("--force", action="store_true", help="replace a used output folder whole")
     md.add_argument("--quiet", "-q", action="store_true")
     md.set_defaults(func=cmd_modes)
 
@@ -493,6 +650,7 @@ def build_parser() -> argparse.ArgumentParser:
     rc.add_argument("--speed", type=_positive("--speed", 5.0, 60.0), default=20.0)
     rc.add_argument("--steer-deg", type=_positive("--steer-deg", 0.1, 10.0), default=1.5)
     rc.add_argument("--settle", type=_positive("--settle", 0.0, 3.0), default=0.5, help="s after the switch")
+    rc.add_argument("--force", action="store_true", help="replace a used output folder whole")
     rc.add_argument("--quiet", "-q", action="store_true")
     rc.set_defaults(func=cmd_recognition)
     return p
@@ -502,17 +660,28 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("MPLBACKEND", "Agg")
     parser = build_parser()
     args = parser.parse_args(argv)
+    old_term = None
+    try:
+        old_term = signal.signal(signal.SIGTERM, _on_sigterm)     # SIGTERM: the same clean stop as Ctrl-C
+    except ValueError:    # not the main thread
+        pass
     try:
         return args.func(args)
     except UserInputError as e:
         print(f"mmftc: error: {e}", file=sys.stderr)
         return EXIT_USER_ERROR
+    except Terminated:
+        print("mmftc: terminated (SIGTERM)", file=sys.stderr)
+        return EXIT_TERMINATED
     except KeyboardInterrupt:
         print("mmftc: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     except BrokenPipeError:   # output piped into e.g. `head`: stop quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    finally:
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -15,11 +15,13 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from mmftc.atomic import StagedFolder
 from mmftc.control.registry import make_controller
+from mmftc.errors import UserInputError
 from mmftc.report.figures import plot_paper
 from mmftc.sim.loop import simulate
 from mmftc.sim.metrics import METRIC_KEYS, compute_metrics, qp_fallbacks, switching_jumps
-from mmftc.sim.scenario import load_scenario
+from mmftc.sim.scenario import MAX_STEPS, load_scenario
 from mmftc.sim.trajectory import atomic_write_json, atomic_write_text
 
 TESTS = ("test1", "test2")
@@ -37,11 +39,23 @@ PAPER_REPORTS = {
 def run_paper(out, controllers: Sequence[str] = CONTROLLERS, tests: Sequence[str] = TESTS,
               steps: int | None = None, figures: bool = True,
               progress: Callable[[str, int, int], None] | None = None,
-              params: dict[str, dict] | None = None) -> dict:
+              params: dict[str, dict] | None = None, force: bool = False,
+              staged: StagedFolder | None = None) -> dict:
     """Run and write everything; ``steps`` shortens every test (for quick checks); ``params``:
-    controller parameters by controller name (``make_controller``'s)."""
-    params = params or {}
-    out = Path(out)
+    controller parameters by controller name (``make_controller``'s).
+
+    The results are written into a temporary folder beside ``out`` and moved into place at the
+    end (``atomic.StagedFolder``): a used ``out`` is replaced whole with ``force`` and refused
+    otherwise, and an interrupted run leaves the old complete results or nothing new."""
+    if steps is not None and (isinstance(steps, bool) or not isinstance(steps, int)
+                              or not 1 <= steps <= MAX_STEPS):
+        raise UserInputError(f"steps = {steps!r} is not allowed: must be an integer in [1, {MAX_STEPS}]")
+    staged = StagedFolder(out, force) if staged is None else staged
+    with staged as tmp:
+        return _run_paper(Path(tmp), controllers, tests, steps, figures, progress, params or {})
+
+
+def _run_paper(out: Path, controllers, tests, steps, figures, progress, params) -> dict:
     summary: dict = {"tests": {}}
     extra: dict = {"tests": {}}
     total = len(tests) * len(controllers)

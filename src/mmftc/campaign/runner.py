@@ -25,6 +25,8 @@ from __future__ import annotations
 
 import json
 import math
+import multiprocessing
+import multiprocessing.context
 import os
 import time
 import traceback
@@ -39,6 +41,12 @@ from mmftc.errors import UserInputError
 from mmftc.sim.trajectory import atomic_write_json
 
 BLAS_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+MAX_ROW_BYTES = 1_000_000
+"""A row file larger than this is damaged (a row is ~3 kB)."""
+SCHEDULER_TIMEOUT = 5.0
+"""Seconds to wait for a Dask scheduler to connect and answer."""
+PARENT_POLL_S = 0.5
+"""How often a local worker checks that the campaign process is still there, s."""
 
 
 def execute_run(run: Run | dict) -> dict:
@@ -70,6 +78,33 @@ def execute_run(run: Run | dict) -> dict:
     return _plain(row)
 
 
+def check_row(row, run: Run) -> str | None:
+    """Why ``row`` (read from ``runs/<run_id>.json``) is not a valid row of ``run``, or None: it
+    must be a JSON object with this run's id and axis values, a status ``ok`` or ``failed``,
+    and, when ok, every contract metric with ``stable`` a boolean."""
+    from mmftc.sim.metrics import METRIC_KEYS
+    if not isinstance(row, dict):
+        return f"not a JSON object but {type(row).__name__}"
+    if row.get("run_id") != run.run_id:
+        return f"holds the row of run {str(row.get('run_id'))[:40]!r}, not of {run.run_id}"
+    for k, v in run.params.items():
+        if row.get(k, "<missing>") != v:
+            return f"{k} is {str(row.get(k, '<missing>'))[:40]!r}, the run's is {v!r}"
+    status = row.get("status")
+    if status not in ("ok", "failed"):
+        return f"status is {str(status)[:40]!r}, not 'ok' or 'failed'"
+    if status == "ok":
+        missing = [k for k in METRIC_KEYS if k not in row]
+        if missing:
+            return f"no {', '.join(missing[:3])}{'...' if len(missing) > 3 else ''}"
+        if not isinstance(row["stable"], bool):
+            return f"stable is {str(row['stable'])[:40]!r}, not true or false"
+        bad = [k for k in METRIC_KEYS if row[k] is not None and not isinstance(row[k], (int, float))]
+        if bad:
+            return f"{bad[0]} is not a number"
+    return None
+
+
 def _plain(row: dict) -> dict:
     """JSON-safe values: numpy scalars to Python, NaN and infinities to None."""
     out = {}
@@ -85,20 +120,26 @@ def _plain(row: dict) -> dict:
 class Campaign:
     """A campaign bound to its output folder."""
 
-    def __init__(self, spec: CampaignSpec, out: str | os.PathLike, folder: str | os.PathLike = "."):
+    def __init__(self, spec: CampaignSpec, out: str | os.PathLike, folder: str | os.PathLike = ".",
+                 warn: Callable[[str], None] | None = None):
         self.spec = spec
         self.out = Path(out)
         self.runs = expand(spec, folder)
         self.hash = spec_hash(spec)
         self.runs_dir = self.out / "runs"
+        self.warn = warn or (lambda msg: None)
+        self.bad_rows: dict[str, str] = {}
+        """Row files found damaged or wrong, by file name, with the reason (run again)."""
 
     # ---- storage --------------------------------------------------------------
     def prepare(self) -> None:
         manifest = self.out / "campaign.json"
         if manifest.exists():
             try:
-                old = json.loads(manifest.read_text())
-            except (OSError, json.JSONDecodeError):
+                old = json.loads(manifest.read_bytes())
+            except (OSError, ValueError):     # unreadable, not UTF-8 or not JSON
+                old = {}
+            if not isinstance(old, dict):
                 old = {}
             if old.get("spec_hash") != self.hash:
                 raise UserInputError(
@@ -113,16 +154,42 @@ class Campaign:
         return self.runs_dir / f"{run.run_id}.json"
 
     def done_rows(self) -> dict[str, dict]:
-        """Rows already written for this campaign's runs (unreadable files are taken as missing)."""
+        """Rows already written for this campaign's runs, each checked (:func:`check_row`); a row
+        file that is damaged or wrong is taken as missing (so the run is run again) and noted in
+        ``bad_rows``."""
         rows = {}
+        self.bad_rows = {}
         for r in self.runs:
             p = self.row_path(r)
-            if p.exists():
-                try:
-                    rows[r.run_id] = json.loads(p.read_text())
-                except (OSError, json.JSONDecodeError):
-                    pass
+            if not p.exists():
+                continue
+            problem = None
+            try:
+                if p.stat().st_size > MAX_ROW_BYTES:
+                    problem = f"larger than {MAX_ROW_BYTES} bytes"
+                else:
+                    row = json.loads(p.read_bytes())
+                    problem = check_row(row, r)
+            except OSError as e:
+                problem = f"unreadable ({e.strerror})"
+            except RecursionError:
+                problem = "nested too deeply"
+            except ValueError as e:     # not UTF-8, not JSON
+                problem = f"not a JSON row ({type(e).__name__})"
+            if problem is None:
+                rows[r.run_id] = row
+            else:
+                self.bad_rows[p.name] = problem
         return rows
+
+    def warn_bad_rows(self) -> None:
+        """Name the row files that will be run again (one warning)."""
+        if self.bad_rows:
+            items = list(self.bad_rows.items())
+            shown = ", ".join(f"{n} ({why})" for n, why in items[:5])
+            more = f" and {len(items) - 5} more" if len(items) > 5 else ""
+            self.warn(f"{len(items)} row file(s) in {self.runs_dir} are damaged or wrong and their runs are "
+                      f"run again: {shown}{more}")
 
     def pending(self, retry_failed: bool = False, done: dict[str, dict] | None = None) -> list[Run]:
         """The runs without a row (and, with ``retry_failed``, those recorded as failed)."""
@@ -169,6 +236,7 @@ class Campaign:
         """Run what is missing; returns counts.  ``progress(done, failed, total, eta_s)``."""
         self.prepare()
         done = self.done_rows()
+        self.warn_bad_rows()
         todo = self.pending(retry_failed, done)
         total = len(self.runs)
         done_before = total - len(todo)
@@ -189,7 +257,7 @@ class Campaign:
             progress(done_before, failed_before, total, None)
         if todo:
             if scheduler is not None:
-                _run_dask(todo, scheduler, finished)
+                _run_dask(todo, scheduler, finished, self.warn)
             elif (workers or os.cpu_count() or 1) <= 1:
                 for r in todo:
                     finished(execute_run(r))
@@ -204,12 +272,54 @@ def _worker_init() -> None:
         os.environ.setdefault(k, v)
 
 
-def _local_worker_init() -> None:
-    """A local worker leaves Ctrl-C to the campaign process, which stops the pool cleanly
-    (the worker finishes or drops its run; the row is only written by the campaign)."""
+def _local_worker_init(parent: int | None = None) -> None:
+    """A local worker leaves Ctrl-C and SIGTERM to the campaign process, which stops the pool
+    cleanly (the worker finishes or drops its run; the row is only written by the campaign),
+    and exits by itself when the campaign process is gone (killed with SIGKILL, say)."""
     import signal
+    import threading
     _worker_init()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    parent = os.getppid() if parent is None else parent
+
+    def watch() -> None:
+        while True:
+            time.sleep(PARENT_POLL_S)
+            if os.getppid() != parent:       # re-parented: the campaign process died
+                os._exit(1)
+
+    threading.Thread(target=watch, name="mmftc-parent-watch", daemon=True).start()
+
+
+class _QuietSpawnProcess(multiprocessing.context.SpawnProcess):
+    """A spawned process started with SIGINT and SIGTERM ignored: it inherits "ignored" and so
+    never prints a traceback for a Ctrl-C that comes while it imports (the pool's initializer
+    keeps SIGINT ignored; the campaign process handles it)."""
+
+    @staticmethod
+    def _Popen(process_obj):
+        import signal
+        import threading
+        Popen = multiprocessing.context.SpawnProcess._Popen
+        if threading.current_thread() is not threading.main_thread():
+            return Popen(process_obj)
+        old_int = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        old_term = signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        try:
+            return Popen(process_obj)
+        finally:
+            signal.signal(signal.SIGINT, old_int)
+            signal.signal(signal.SIGTERM, old_term)
+
+
+class _QuietSpawnContext(multiprocessing.context.SpawnContext):
+    Process = _QuietSpawnProcess
+
+
+def _quiet_spawn_context() -> _QuietSpawnContext:
+    """The spawn context whose workers start with Ctrl-C ignored (``_QuietSpawnProcess``)."""
+    return _QuietSpawnContext()
 
 
 def _run_processes(todo: list[Run], workers: int, finished) -> None:
@@ -225,10 +335,9 @@ def _run_processes(todo: list[Run], workers: int, finished) -> None:
 
 def _pool_pass(todo: list[Run], workers: int, finished) -> list[Run]:
     """Run ``todo`` in a fresh process pool; returns the runs in flight when a worker died."""
-    import multiprocessing as mp
-
     pool = ProcessPoolExecutor(max_workers=max(1, min(workers, len(todo))),
-                               mp_context=mp.get_context("spawn"), initializer=_local_worker_init)
+                               mp_context=_quiet_spawn_context(), initializer=_local_worker_init,
+                               initargs=(os.getpid(),))
     pending = iter(todo)
     futures: dict = {}
     suspects: list[Run] = []
@@ -270,16 +379,106 @@ def _pool_pass(todo: list[Run], workers: int, finished) -> list[Run]:
     return suspects
 
 
-def _run_dask(todo: list[Run], scheduler: str, finished) -> None:
+def check_scheduler_address(address) -> tuple[str, str, int]:
+    """``tcp://HOST:PORT`` or ``tls://HOST:PORT`` (a bare ``HOST:PORT`` is tcp) as (scheme, host,
+    port); anything else is a UserInputError saying what is allowed."""
+    from urllib.parse import urlsplit
+    allowed = "allowed: tcp://HOST:PORT or tls://HOST:PORT, e.g. tcp://10.0.0.5:8786"
+    if not isinstance(address, str) or not address.strip():
+        raise UserInputError(f"--scheduler {address!r} is empty; {allowed}")
+    text = address.strip()
+    if "://" not in text:
+        text = "tcp://" + text
+    try:
+        u = urlsplit(text)
+        port = u.port
+    except ValueError:
+        raise UserInputError(f"--scheduler {address!r} is not an address: its port is not a number "
+                             f"in 1..65535; {allowed}") from None
+    if u.scheme not in ("tcp", "tls"):
+        raise UserInputError(f"--scheduler {address!r}: the scheme {u.scheme!r} is not a Dask scheduler's; "
+                             f"{allowed}")
+    if not u.hostname:
+        raise UserInputError(f"--scheduler {address!r} names no host; {allowed}")
+    if port is None or not 1 <= port <= 65535:
+        raise UserInputError(f"--scheduler {address!r} names no port; {allowed}")
+    if u.path not in ("", "/") or u.query or u.fragment or u.username:
+        raise UserInputError(f"--scheduler {address!r} has more than a host and a port; {allowed}")
+    return u.scheme, u.hostname, port
+
+
+def probe_scheduler(address: str, timeout: float | None = None) -> str:
+    """Check that a Dask scheduler answers at ``address`` before Dask connects (Dask itself can
+    hang on a port that does not answer, or try to allocate what a non-Dask service's first
+    bytes say); returns the address as Dask takes it."""
+    import socket
+    import struct
+    timeout = SCHEDULER_TIMEOUT if timeout is None else timeout
+    scheme, host, port = check_scheduler_address(address)
+    where = f"--scheduler {address}"
+    try:
+        sock = socket.create_connection((host, port), timeout=timeout)
+    except socket.timeout:
+        raise UserInputError(f"{where}: no connection within {timeout:g} s (is the host up, and the port "
+                             "open?)") from None
+    except OSError as e:
+        raise UserInputError(f"{where}: cannot connect ({e.strerror or e}); is `dask scheduler` running "
+                             "there?") from None
+    try:
+        if scheme == "tcp":   # a Dask scheduler speaks first: an 8-byte length, then its handshake
+            sock.settimeout(timeout)
+            head = b""
+            try:
+                while len(head) < 16:
+                    b = sock.recv(16 - len(head))
+                    if not b:
+                        break
+                    head += b
+            except socket.timeout:
+                raise UserInputError(f"{where}: the service there sent nothing within {timeout:g} s: not a "
+                                     "Dask scheduler (the dashboard's port, 8787, is not the scheduler's; "
+                                     "that is usually 8786)") from None
+            except OSError as e:
+                raise UserInputError(f"{where}: the connection failed ({e.strerror or e})") from None
+            if len(head) < 16:
+                raise UserInputError(f"{where}: the service there closed the connection: not a Dask "
+                                     "scheduler") from None
+            total, nframes = struct.unpack("<QQ", head)
+            if not (16 <= total <= 1_000_000 and 1 <= nframes <= 64):
+                shown = head.decode("latin-1").encode("unicode_escape").decode()[:24]
+                raise UserInputError(f"{where}: the service there is not a Dask scheduler (it sent "
+                                     f"{shown!r})") from None
+    finally:
+        sock.close()
+    return f"{scheme}://{host}:{port}"
+
+
+def _no_workers_warning(client, address: str) -> str | None:
+    try:
+        n = len(client.scheduler_info().get("workers", {}))
+    except Exception:   # an old scheduler: no warning rather than an error
+        return None
+    if n == 0:
+        return (f"the Dask scheduler at {address} has no workers: the campaign waits until one connects "
+                f"(start some with `dask worker {address}`)")
+    return None
+
+
+def _run_dask(todo: list[Run], scheduler: str, finished, warn: Callable[[str], None] | None = None) -> None:
     try:
         from distributed import Client, as_completed
     except ImportError:
         raise UserInputError("--scheduler needs Dask distributed: pip install 'mmftc[cluster]'") from None
+    address = probe_scheduler(scheduler)
     try:
-        client = Client(scheduler, timeout="5s")
+        client = Client(address, timeout=f"{SCHEDULER_TIMEOUT:g}s")
     except (OSError, TimeoutError) as e:
-        raise UserInputError(f"--scheduler {scheduler}: cannot connect to a Dask scheduler there ({e})") from None
+        raise UserInputError(f"--scheduler {scheduler}: cannot connect to a Dask scheduler there within "
+                             f"{SCHEDULER_TIMEOUT:g} s ({e})") from None
     try:
+        msg = _no_workers_warning(client, address)
+        if msg and warn is not None:
+            warn(msg)
         client.run(_worker_init)
         by_key = {}
         futures = []

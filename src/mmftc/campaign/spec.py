@@ -54,19 +54,27 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from mmftc.errors import UnknownNameError, UserInputError, format_validation_error
 from mmftc.faults import resolve_actuators
+from mmftc.sim.scenario import MAX_DURATION, TS_MIN, Int, Num
+
+MAX_RUNS = 100_000
+"""The most runs one campaign may expand to (faults-1000 has 1674)."""
+MAX_AXIS = 1_000
+"""The most values of one axis."""
 
 
 class _Spec(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class FaultAxis(_Spec):
     kind: Literal["mode", "loss_of_effectiveness", "offset", "stuck", "none"]
-    mode: list[int] = Field(default_factory=list, description="kind = 'mode': typical modes 1..8")
-    actuators: list[str] = Field(default_factory=list, description="one entry per run: an actuator or group")
-    magnitude: list[float | Literal["held"]] = Field(default_factory=list)
-    onset: list[float] = Field(default_factory=lambda: [1.0])
-    end: float | None = Field(None, gt=0.0, description="when the fault ends, s (default: never)")
+    mode: list[Int] = Field(default_factory=list, max_length=MAX_AXIS,
+                            description="kind = 'mode': typical modes 1..8")
+    actuators: list[str] = Field(default_factory=list, max_length=MAX_AXIS,
+                                 description="one entry per run: an actuator or group")
+    magnitude: list[Num | Literal["held"]] = Field(default_factory=list, max_length=MAX_AXIS)
+    onset: list[Num] = Field(default_factory=lambda: [1.0], max_length=MAX_AXIS)
+    end: Num | None = Field(None, gt=0.0, le=1e6, description="when the fault ends, s (default: never)")
 
     @field_validator("mode")
     @classmethod
@@ -82,8 +90,8 @@ class FaultAxis(_Spec):
         if not v:
             raise ValueError("give at least one onset time")
         for t in v:
-            if not (math.isfinite(t) and t >= 0):
-                raise ValueError(f"onset {t!r} is not allowed: must be a time >= 0 s")
+            if not (math.isfinite(t) and 0 <= t <= MAX_DURATION):
+                raise ValueError(f"onset {t!r} is not allowed: must be a time in [0, {MAX_DURATION:g}] s")
         return v
 
     @model_validator(mode="after")
@@ -116,8 +124,8 @@ class FaultAxis(_Spec):
                 if m == "held":
                     if k != "stuck":
                         raise ValueError(f"magnitude 'held' is only for kind = 'stuck' (kind is {k!r})")
-                elif not math.isfinite(m):
-                    raise ValueError(f"magnitude {m!r} is not finite")
+                elif not math.isfinite(m) or abs(m) > 1e6:
+                    raise ValueError(f"magnitude {m!r} is not allowed: must be a finite number within +-1e6")
                 elif k == "loss_of_effectiveness" and not 0.0 <= m <= 1.0:
                     raise ValueError(f"magnitude {m!r} is sigma for loss of effectiveness: allowed [0, 1]")
         if self.end is not None and self.end <= max(self.onset):
@@ -127,12 +135,13 @@ class FaultAxis(_Spec):
 
 class Family(_Spec):
     name: str = Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")
-    scenarios: list[str] = Field(min_length=1, description="base scenarios: shipped names or .toml files")
-    speed: list[float] = Field(default_factory=list)
-    mu: list[float] = Field(default_factory=list)
-    seed: list[int] = Field(default_factory=list)
-    duration: float | None = Field(None, gt=0.0, le=600.0)
-    faults: list[FaultAxis] = Field(default_factory=list)
+    scenarios: list[str] = Field(min_length=1, max_length=MAX_AXIS,
+                                 description="base scenarios: shipped names or .toml files")
+    speed: list[Num] = Field(default_factory=list, max_length=MAX_AXIS)
+    mu: list[Num] = Field(default_factory=list, max_length=MAX_AXIS)
+    seed: list[Int] = Field(default_factory=list, max_length=MAX_AXIS)
+    duration: Num | None = Field(None, ge=TS_MIN, le=MAX_DURATION)
+    faults: list[FaultAxis] = Field(default_factory=list, max_length=MAX_AXIS)
 
     @field_validator("speed")
     @classmethod
@@ -154,16 +163,16 @@ class Family(_Spec):
     @classmethod
     def _seeds(cls, v):
         for x in v:
-            if x < 0:
-                raise ValueError(f"seed {x!r} is not allowed: must be >= 0")
+            if not 0 <= x <= 2**63 - 1:
+                raise ValueError(f"seed {x!r} is not allowed: must be in [0, 2**63 - 1]")
         return v
 
 
 class CampaignSpec(_Spec):
     name: str = Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")
     description: str = ""
-    controllers: list[str] = Field(min_length=1)
-    families: list[Family] = Field(min_length=1)
+    controllers: list[str] = Field(min_length=1, max_length=100)
+    families: list[Family] = Field(min_length=1, max_length=MAX_AXIS)
 
     @model_validator(mode="after")
     def _unique(self):
@@ -233,6 +242,8 @@ def _base_scenario(name: str, folder: Path) -> tuple[dict, str]:
     known = shipped_scenarios()
     if name not in known:
         raise UnknownNameError("scenario", name, list(known))
+    if not isinstance(name, str) or not name:
+        raise UserInputError(f"scenario {name!r}: give a shipped name or a .toml file")
     return tomllib.loads((shipped_dir() / f"{name}.toml").read_text()), name
 
 
@@ -270,6 +281,33 @@ def _fault_cases(axes: list[FaultAxis]) -> list[dict]:
     return cases
 
 
+def _n_fault_cases(axes: list[FaultAxis]) -> int:
+    if not axes:
+        return 1
+    n = 0
+    for ax in axes:
+        if ax.kind == "none":
+            n += 1
+        elif ax.kind == "mode":
+            n += len(ax.mode) * len(ax.onset)
+        else:
+            n += len(ax.actuators) * len(ax.magnitude) * len(ax.onset)
+    return n
+
+
+def _within_run(modes: list[dict], scenario: dict) -> list[dict]:
+    """The mode schedule without a fault's end (the return to mode 8) that comes after the run's
+    last sample: the fault lasts the whole run.  The onsets are left as they are (an onset after
+    the end is refused when the scenario is validated)."""
+    try:
+        Ts = float(scenario.get("Ts", 0.05))
+        n = scenario["steps"] if "steps" in scenario else round(float(scenario["duration"]) / Ts)
+        last = (int(n) - 1) * Ts
+    except (KeyError, TypeError, ValueError, ZeroDivisionError, OverflowError):
+        return modes
+    return [m for i, m in enumerate(modes) if not (i == 2 and m["mode"] == 8 and m["start"] > last + 1e-9)]
+
+
 def _run_id(scenario: dict, controller: str) -> str:
     blob = json.dumps({"scenario": scenario, "controller": controller}, sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
@@ -281,6 +319,11 @@ def expand(spec: CampaignSpec, folder: Path | str = ".", validate: bool = True) 
     folder = Path(folder)
     runs: list[Run] = []
     seen: set[str] = set()
+    n_runs = sum(len(f.scenarios) * max(1, len(f.speed)) * max(1, len(f.mu)) * max(1, len(f.seed))
+                 * _n_fault_cases(f.faults) for f in spec.families) * len(spec.controllers)
+    if n_runs > MAX_RUNS:
+        raise UserInputError(f"the campaign {spec.name} expands to {n_runs} runs: at most {MAX_RUNS} are "
+                             "allowed; split it into several campaigns")
     for fi, fam in enumerate(spec.families):
         where = f"families[{fi}] ({fam.name})"
         bases = []
@@ -308,7 +351,7 @@ def expand(spec: CampaignSpec, folder: Path | str = ".", validate: bool = True) 
             if seed is not None:
                 d["sensors"] = dict(d.get("sensors", {}), seed=seed)
             if case["_modes"] is not None:
-                d["modes"] = case["_modes"]
+                d["modes"] = _within_run(case["_modes"], d)
                 d["faults"] = case["_faults"]
             sc_params = {"family": fam.name, "scenario": label, "speed": v if v is not None else
                          d.get("speed", {}).get("initial"), "mu": mu, "seed": seed,

@@ -231,6 +231,7 @@ def _divergence(s: np.ndarray, cfg: LoopConfig) -> str:
 def simulate(scenario: Scenario, controller: Controller, config: LoopConfig | None = None,
              progress: Callable[[int, int], None] | None = None) -> Trajectory:
     """Run ``controller`` on ``scenario`` and return the trajectory record."""
+    _check_arguments(scenario, controller, config)
     cfg = config or LoopConfig()
     veh = scenario.vehicle
     Ts, n = scenario.Ts, scenario.n_steps
@@ -274,6 +275,21 @@ def simulate(scenario: Scenario, controller: Controller, config: LoopConfig | No
             break
 
     return Trajectory.from_rows(rows, _meta(scenario, controller, n, len(rows), reason, t_div))
+
+
+def _check_arguments(scenario, controller, config) -> None:
+    """Clear errors for arguments of the wrong kind (a name where an object is wanted)."""
+    if not isinstance(scenario, Scenario):
+        hint = " (load it with mmftc.load_scenario(name))" if isinstance(scenario, str) else ""
+        raise TypeError(f"simulate(scenario, controller): scenario must be a Scenario, not "
+                        f"{type(scenario).__name__}{hint}")
+    if not callable(getattr(controller, "step", None)) or not callable(getattr(controller, "reset", None)):
+        hint = (f" (build it with mmftc.make_controller({controller!r}, scenario.vehicle, scenario.Ts))"
+                if isinstance(controller, str) else "")
+        raise TypeError(f"simulate(scenario, controller): controller must be a controller (with step() and "
+                        f"reset()), not {type(controller).__name__}{hint}")
+    if config is not None and not isinstance(config, LoopConfig):
+        raise TypeError(f"simulate(..., config): a LoopConfig or None, not {type(config).__name__}")
 
 
 def _meta(scenario: Scenario, controller, n_planned: int, n_run: int, reason: str, t_div) -> dict:

@@ -76,9 +76,10 @@ def compute_metrics(traj: Trajectory, t_start: float | None = None) -> dict:
         traj = traj.where(traj["t"] >= t_start - 1e-9)
     n = len(traj)
     Ts = float(traj.meta.get("Ts", traj["t"][1] - traj["t"][0] if n > 1 else 0.05))
-    if n == 0:   # nothing to measure (e.g. a window after the end of the run)
+    if n == 0:   # nothing to measure: an empty record, or a window after the end of the run
         out = {k: None for k in METRIC_KEYS}
-        out["stable"] = bool(not traj.meta.get("diverged", False))
+        if t_start is not None:   # a window of a run: the run's verdict
+            out["stable"] = bool(not traj.meta.get("diverged", False))
         return out
     yaw_err = np.abs(traj["gamma"] - traj["gamma_r"])
     af_err = np.abs(traj["alpha_f"] - traj["alpha_fr"])
@@ -146,6 +147,8 @@ def in_stable_range(traj: Trajectory, metrics: dict | None = None) -> bool:
     (the record's ``sideslip_limit``) and no |kappa| ever beyond its stable range.
     ``metrics``: this run's ``compute_metrics``, if already computed."""
     m = compute_metrics(traj) if metrics is None else metrics
+    if m["stable"] is None:   # an empty record: no verdict
+        return None
     if not m["stable"]:
         return False
     if m["sideslip_max"] is None:   # no samples: nothing went out of range

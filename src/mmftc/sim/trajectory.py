@@ -85,13 +85,41 @@ class Trajectory:
 
     @classmethod
     def from_csv(cls, path: str | os.PathLike) -> "Trajectory":
-        with open(path, newline="") as fh:
-            first = fh.readline()
-            if not first.startswith(_MAGIC):
-                raise ValueError(f"{path} is not an mmftc trajectory file (first line must start with {_MAGIC.strip()!r})")
+        """Read a file written by :meth:`to_csv`; a file that is not one, or whose rows do not
+        agree with its metadata (a truncated file, a row of the wrong length, a header only),
+        is a UserInputError naming the file and the line."""
+        from mmftc.errors import UserInputError
+        from mmftc.userfiles import read_user_text
+        text = read_user_text(path, "trajectory", max_bytes=1_000_000_000)
+        lines = text.split("\n")
+        first = lines[0]
+        if not first.startswith(_MAGIC):
+            raise UserInputError(f"{path} is not an mmftc trajectory file (first line must start with "
+                                 f"{_MAGIC.strip()!r})")
+        try:
             meta = json.loads(first[len(_MAGIC):])
-            reader = csv.reader(fh)
-            names = next(reader)
-            rows = [[float(v) for v in r] for r in reader if r]
+        except ValueError as e:
+            raise UserInputError(f"{path}: line 1: the metadata is not JSON ({e})") from None
+        if not isinstance(meta, dict):
+            raise UserInputError(f"{path}: line 1: the metadata is not a JSON object")
+        reader = csv.reader(io.StringIO("\n".join(lines[1:])))
+        names = next(reader, None)
+        if not names:
+            raise UserInputError(f"{path}: line 2: no column names (the file ends after its first line)")
+        rows = []
+        for i, r in enumerate(reader, start=3):
+            if not r:
+                continue
+            if len(r) != len(names):
+                raise UserInputError(f"{path}: line {i} has {len(r)} values, the header {len(names)} "
+                                     "(a truncated or damaged file)")
+            try:
+                rows.append([float(v) for v in r])
+            except ValueError:
+                raise UserInputError(f"{path}: line {i} holds a value that is not a number") from None
+        expect = meta.get("steps_run")
+        if isinstance(expect, int) and not isinstance(expect, bool) and expect != len(rows):
+            raise UserInputError(f"{path}: {len(rows)} rows, but its metadata says steps_run = {expect} "
+                                 "(a truncated or damaged file)")
         data = np.array(rows, dtype=float).reshape(len(rows), len(names))
         return cls({n: data[:, i] for i, n in enumerate(names)}, meta)
