@@ -443,6 +443,9 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         check_scheduler_address(args.scheduler)
     _check_campaign_out(args.out)
     spec, folder = load_campaign_file(args.spec)
+    if args.scheduler is not None and not args.dry_run:
+        from mmftc.campaign.runner import probe_scheduler
+        probe_scheduler(args.scheduler)      # before anything is written: a clear line, not a hang
     camp = Campaign(spec, args.out, folder, warn=_warn)
     _campaign_folder(camp, args)
     if args.dry_run:
@@ -501,7 +504,9 @@ def _check_campaign_out(out) -> None:
     probe = p if p.is_dir() else p.absolute().parent
     while not probe.exists():
         probe = probe.parent
-    if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
+    if not probe.is_dir():
+        raise UserInputError(f"--out {p}: cannot write there ({probe} is not a folder)")
+    if not os.access(probe, os.W_OK | os.X_OK):
         raise UserInputError(f"--out {p}: cannot write there (permission denied in {probe})")
     try:
         import tempfile
