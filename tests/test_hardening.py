@@ -56,7 +56,8 @@ def test_files_that_are_not_regular_utf8_toml(tmp_path, capsys):
         zero: "is a device: it must be a regular file",
         _write(tmp_path / "rnd.toml", bytes(range(128, 256)) * 3): "is not UTF-8 text",
         _write(tmp_path / "latin.toml", 'name = "M\xfcller"\nsteps = 5\n'.encode("latin-1")): "is not UTF-8 text",
-        _write(tmp_path / "deep.toml", 'name = "d"\nsteps = 5\nx = ' + "[" * 500 + "]" * 500 + "\n"): "nested too deeply",
+        _write(tmp_path / "deep.toml", 'name = "d"\nsteps = 5\nx = ' + "[" * 500 + "]" * 500 + "\n"):
+            "nested too deeply",
         _write(tmp_path / "deept.toml", 'name = "d"\nsteps = 5\nx = ' + "{a = " * 500 + "1" + "}" * 500 + "\n"):
             "nested too deeply",
         _write(tmp_path / "big.toml", 'name = "b"\nsteps = 5\n' + "# x\n" * 300_000): "at most 1000000",

@@ -70,7 +70,8 @@ MAX_DURATION = 600.0
 """The longest run, s."""
 MAX_STEPS = 20_000
 """The most control steps of one run (given as ``steps`` or as ``duration / Ts``); the plant takes
-at most ``PlantConfig.max_substeps`` (2000) RK4 substeps per step, and a record row is ~8 kB."""
+at most ``PlantConfig.max_substeps`` (2000) RK4 substeps per step, and a row of the record
+takes ~13-20 kB while it is made."""
 MAX_TABLE = 10_000
 """The longest steer table or list of path points."""
 MAX_MU_TABLE = 1_000
