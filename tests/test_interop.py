@@ -27,7 +27,7 @@ def _short(duration=1.5, **more):
     """step-steer-20, shortened, with a typical mode (steering LoE) from 0.8 s."""
     d = read_toml(shipped_dir() / "step-steer-20.toml")
     d["duration"] = duration
-    d["modes"] = [{"start": 0.0, "mode": 8}, {"start": 0.8, "mode": 2}]
+    d["modes"] = [{"start": 0.0, "mode": 8}, {"start": min(0.8, duration / 2), "mode": 2}]
     d.update(more)
     return d
 

@@ -99,7 +99,7 @@ def test_the_plant_table_without_fmpy_or_without_fmu_is_a_user_error(monkeypatch
     from mmftc.sim.scenario import parse_scenario, read_toml, shipped_dir
 
     d = read_toml(shipped_dir() / "step-steer-20.toml")
-    with pytest.raises(UserInputError, match="plant: Value error, the mapping tables need fmu"):
+    with pytest.raises(UserInputError, match="plant: the mapping tables need fmu"):
         parse_scenario({**d, "plant": {"outputs": {"vx": "v"}}})
     sc = parse_scenario({**d, "plant": {"fmu": "car.fmu"}})
     monkeypatch.setitem(sys.modules, "fmpy", None)

@@ -343,6 +343,7 @@ def simulate(scenario: Scenario, controller: Controller, config: LoopConfig | No
 
     ``plant``: any plant of the plant protocol (``mmftc.vehicle.protocol``); by default the
     scenario's (its ``[plant]`` table's FMU, else mmftc's 8DOF plant with ``config.plant``)."""
+    _check_arguments(scenario, controller, config)
     check_sampling_time(controller, scenario.Ts)
     loop = ClosedLoop(scenario, config, plant)
     controller.reset()
@@ -353,6 +354,21 @@ def simulate(scenario: Scenario, controller: Controller, config: LoopConfig | No
         if progress is not None:
             progress(loop.k, n)
     return loop.trajectory(controller)
+
+
+def _check_arguments(scenario, controller, config) -> None:
+    """Clear errors for arguments of the wrong kind (a name where an object is wanted)."""
+    if not isinstance(scenario, Scenario):
+        hint = " (load it with mmftc.load_scenario(name))" if isinstance(scenario, str) else ""
+        raise TypeError(f"simulate(scenario, controller): scenario must be a Scenario, not "
+                        f"{type(scenario).__name__}{hint}")
+    if not callable(getattr(controller, "step", None)) or not callable(getattr(controller, "reset", None)):
+        hint = (f" (build it with mmftc.make_controller({controller!r}, scenario.vehicle, scenario.Ts))"
+                if isinstance(controller, str) else "")
+        raise TypeError(f"simulate(scenario, controller): controller must be a controller (with step() and "
+                        f"reset()), not {type(controller).__name__}{hint}")
+    if config is not None and not isinstance(config, LoopConfig):
+        raise TypeError(f"simulate(..., config): a LoopConfig or None, not {type(config).__name__}")
 
 
 def _meta(scenario: Scenario, controller, n_planned: int, n_run: int, reason: str, t_div) -> dict:
