@@ -478,11 +478,9 @@ def test_library_argument_checks():
         run_paper("/nonexistent/never", steps=0)
 
 
-@pytest.mark.xfail(reason="make_controller(vehicle=None) is an AttributeError: control/registry.py is "
-                          "another engineer's (issue 17 follow-up)", raises=AttributeError, strict=False)
 def test_make_controller_refuses_a_missing_vehicle():
     from mmftc.control.registry import make_controller
-    with pytest.raises((TypeError, UserInputError)):
+    with pytest.raises(TypeError, match="vehicle must be a mmftc Vehicle"):
         make_controller("mpc", None, 0.05)
 
 

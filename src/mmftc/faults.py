@@ -35,9 +35,11 @@ _TIME_EPS = 1e-9
 
 
 def resolve_actuators(names: str | Iterable[str]) -> tuple[int, ...]:
-    """Indices into u of actuator names or group names ('steer', 'motors', 'all')."""
+    """Indices into u of actuator names or group names ('steer', 'motors', 'all'); a name may join
+    several with '+' ('T_fl+T_rl': both motors of the left side)."""
     if isinstance(names, str):
         names = [names]
+    names = [part for n in names for part in (n.split("+") if isinstance(n, str) and "+" in n else [n])]
     out: list[int] = []
     for n in names:
         if n in ACTUATOR_GROUPS:

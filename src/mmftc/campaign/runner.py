@@ -54,7 +54,7 @@ def execute_run(run: Run | dict) -> dict:
     from mmftc.control.registry import make_controller
     from mmftc.sim.criteria import manoeuvre_criteria
     from mmftc.sim.loop import simulate
-    from mmftc.sim.metrics import run_metrics, switching_jumps
+    from mmftc.sim.metrics import fault_identification, run_metrics, switching_jumps
     from mmftc.sim.scenario import parse_scenario
 
     if isinstance(run, dict):
@@ -67,6 +67,7 @@ def execute_run(run: Run | dict) -> dict:
         traj = simulate(scenario, controller)
         row.update(run_metrics(traj))    # the contract metrics, qp_fallbacks, invalid_inputs, in_stable_range
         row.update(switching_jumps(traj))
+        row.update(fault_identification(traj))
         row.update(manoeuvre_criteria(traj, scenario))
         row["steps_run"] = len(traj)
         row["divergence_reason"] = traj.meta.get("divergence_reason", "")
@@ -201,9 +202,11 @@ class Campaign:
         atomic_write_json(self.runs_dir / f"{row['run_id']}.json", row)
 
     def rows(self) -> list[dict]:
-        """Every written row, in the campaign's run order."""
+        """Every written row, in the campaign's run order, with its ``fault_cost_rms``
+        (:func:`mmftc.campaign.summary.with_fault_costs`)."""
+        from mmftc.campaign.summary import with_fault_costs
         done = self.done_rows()
-        return [done[r.run_id] for r in self.runs if r.run_id in done]
+        return with_fault_costs([done[r.run_id] for r in self.runs if r.run_id in done])
 
     def write_table(self, csv: bool = False, rows: list[dict] | None = None) -> list[Path]:
         """results.parquet (and results.csv) from the written rows (``rows``, or read), atomically."""

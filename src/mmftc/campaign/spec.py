@@ -282,9 +282,10 @@ def _fault_cases(axes: list[FaultAxis]) -> list[dict]:
 
 
 def _n_fault_cases(axes: list[FaultAxis]) -> int:
+    """How many cases _fault_cases gives, with the fault-free twin that expand adds."""
     if not axes:
-        return 1
-    n = 0
+        return 2
+    n = 0 if any(ax.kind == "none" for ax in axes) else 1
     for ax in axes:
         if ax.kind == "none":
             n += 1
@@ -335,8 +336,12 @@ def expand(spec: CampaignSpec, folder: Path | str = ".", validate: bool = True) 
         speeds = fam.speed or [None]
         mus = fam.mu or [None]
         seeds = fam.seed or [None]
-        for (base, label), v, mu, seed, case in itertools.product(bases, speeds, mus, seeds,
-                                                                   _fault_cases(fam.faults)):
+        cases = _fault_cases(fam.faults)
+        if not any(c["fault_kind"] == "none" for c in cases):
+            # the fault-free twin of every scenario, for the fault costs (summary.with_fault_costs)
+            cases.append({"fault_kind": "none", "fault_actuators": None, "fault_magnitude": None,
+                          "fault_onset": None, "mode": 8, "_modes": [], "_faults": []})
+        for (base, label), v, mu, seed, case in itertools.product(bases, speeds, mus, seeds, cases):
             d = copy.deepcopy(base)
             if fam.duration is not None:
                 d.pop("steps", None)

@@ -27,7 +27,8 @@ import numpy as np
 from mmftc.sim.trajectory import atomic_write_json, atomic_write_text
 
 PERCENTILE_METRICS = ("yaw_rate_error_max", "yaw_rate_error_rms", "alpha_f_error_max", "sideslip_max",
-                      "slip_ratio_max", "slip_ratio_violation_s", "controller_step_us_median")
+                      "slip_ratio_max", "slip_ratio_violation_s", "controller_step_us_median", "fault_cost_rms",
+                      "fault_identification_delay_s")
 PERCENTILES = (50, 90, 99)
 
 
@@ -48,19 +49,86 @@ def _stats(rows) -> dict:
            "in_stable_range_share": _share(rows, "in_stable_range"),
            "dlc_pass_share": _share(rows, "dlc_passes"), "swd_pass_share": _share(rows, "swd_passes")}
     for m in PERCENTILE_METRICS:
-        v = _values(rows, m)
-        out[m] = ({f"p{p}": float(np.percentile(v, p)) for p in PERCENTILES} | {"max": float(v.max())}
-                  if v.size else None)
+        out[m] = _pcts(_values(rows, m))
+    out["fault_identified_share"] = _share(rows, "fault_identified")
+    out["fault_identified_share_excited_single"] = _share(
+        [r for r in rows if r.get("fault_excited") and _single(r)], "fault_identified")
     return out
+
+
+def _single(r: dict) -> bool:
+    """A run whose fault is on one actuator."""
+    a = r.get("fault_actuators")
+    return isinstance(a, str) and "+" not in a and a not in ("steer", "motors", "all")
 
 
 def _family_stats(rows) -> dict:
     st = _stats(rows)
     return {"runs": st["runs"], "stable_share": st["stable_share"],
+            "fault_cost_rms_p50": (st["fault_cost_rms"] or {}).get("p50"),
+            "fault_identified_share": st["fault_identified_share"],
             "in_stable_range_share": st["in_stable_range_share"], "dlc_pass_share": st["dlc_pass_share"],
             "swd_pass_share": st["swd_pass_share"],
             "yaw_rate_error_max_p50": (st["yaw_rate_error_max"] or {}).get("p50"),
             "yaw_rate_error_max_p90": (st["yaw_rate_error_max"] or {}).get("p90")}
+
+
+TWIN_KEYS = ("family", "scenario", "speed", "mu", "seed", "controller")
+"""What a run shares with its fault-free twin (the same manoeuvre, speed, friction, seed, controller)."""
+MPC_COST_FLOOR = 1e-3
+"""fault_cost_ratio_vs_mpc counts the scenarios where mpc's own fault cost exceeds this (rad/s)."""
+
+
+def _twin_key(r: dict) -> tuple:
+    return tuple(r.get(k) for k in TWIN_KEYS)
+
+
+def with_fault_costs(rows: list[dict]) -> list[dict]:
+    """Each row with ``fault_cost_rms``: its yaw-rate RMS above its fault-free twin's (the run of
+    the same family, manoeuvre, speed, friction, seed and controller with ``fault_kind = "none"``,
+    which the campaign adds itself); None for the fault-free runs themselves and where the twin
+    has not run or failed.  New dicts; the rows given are not changed."""
+    free = {_twin_key(r): r.get("yaw_rate_error_rms") for r in rows
+            if r.get("fault_kind") == "none" and r.get("status") == "ok"}
+    out = []
+    for r in rows:
+        cost = None
+        if r.get("fault_kind") != "none" and r.get("status") == "ok":
+            base = free.get(_twin_key(r))
+            own = r.get("yaw_rate_error_rms")
+            if base is not None and own is not None:
+                cost = float(own) - float(base)
+        out.append({**r, "fault_cost_rms": cost})
+    return out
+
+
+def fault_cost_ratios(rows: list[dict], reference: str = "mpc") -> dict[str, np.ndarray]:
+    """Per controller, its fault cost over ``reference``'s on the same scenario (paired by
+    everything but the controller), where the reference's cost exceeds MPC_COST_FLOOR."""
+    ref = {}
+    for r in rows:
+        if r.get("controller") == reference and r.get("fault_cost_rms") is not None:
+            ref[(r.get("family"), r.get("scenario"), r.get("speed"), r.get("mu"), r.get("seed"),
+                 r.get("fault_kind"), str(r.get("fault_actuators")), r.get("fault_magnitude"),
+                 r.get("fault_onset"), r.get("mode"))] = r["fault_cost_rms"]
+    out: dict[str, list] = defaultdict(list)
+    for r in rows:
+        c = r.get("fault_cost_rms")
+        if c is None:
+            continue
+        m = ref.get((r.get("family"), r.get("scenario"), r.get("speed"), r.get("mu"), r.get("seed"),
+                     r.get("fault_kind"), str(r.get("fault_actuators")), r.get("fault_magnitude"),
+                     r.get("fault_onset"), r.get("mode")))
+        if m is not None and m > MPC_COST_FLOOR:
+            out[r["controller"]].append(c / m)
+    return {k: np.array(v) for k, v in out.items()}
+
+
+def _pcts(v: np.ndarray, ps=PERCENTILES, top=True) -> dict | None:
+    if not v.size:
+        return None
+    d = {f"p{p}": float(np.percentile(v, p)) for p in ps}
+    return d | {"max": float(v.max())} if top else d
 
 
 def summarise(rows: list[dict], name: str = "") -> dict:
@@ -69,13 +137,23 @@ def summarise(rows: list[dict], name: str = "") -> dict:
     for r in rows:
         by_c[r["controller"]].append(r)
         by_fc[r.get("family", "")][r["controller"]].append(r)
+    ratios = fault_cost_ratios(rows)
+    controllers = {c: _stats(rs) for c, rs in by_c.items()}
+    for c, st in controllers.items():
+        st["fault_cost_ratio_vs_mpc"] = _pcts(ratios.get(c, np.zeros(0)), (50, 90), top=False)
+    by_family = {}
+    for f, d in by_fc.items():
+        fr = fault_cost_ratios([r for rs in d.values() for r in rs])
+        by_family[f] = {c: _family_stats(rs) | {"fault_cost_ratio_vs_mpc": _pcts(fr.get(c, np.zeros(0)), (50, 90),
+                                                                                  top=False)}
+                        for c, rs in d.items()}
     return {
         "campaign": name,
         "runs": len(rows),
         "failed": sum(r.get("status") != "ok" for r in rows),
         "run_seconds_total": float(sum(r.get("wall_s") or 0.0 for r in rows)),
-        "controllers": {c: _stats(rs) for c, rs in by_c.items()},
-        "by_family": {f: {c: _family_stats(rs) for c, rs in d.items()} for f, d in by_fc.items()},
+        "controllers": controllers,
+        "by_family": by_family,
     }
 
 

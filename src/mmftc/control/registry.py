@@ -239,6 +239,10 @@ def make_controller(name: str, vehicle, Ts: float, **params):
     UserInputError naming what is allowed)."""
     if not (isinstance(Ts, (int, float)) and not isinstance(Ts, bool) and math.isfinite(Ts) and Ts > 0):
         raise UserInputError(f"Ts = {Ts!r} is not allowed: must be a finite number > 0 (s)")
+    from mmftc.params import Vehicle
+    if not isinstance(vehicle, Vehicle):
+        raise TypeError(f"make_controller({name!r}, vehicle, Ts): vehicle must be a mmftc Vehicle "
+                        f"(mmftc.vehicle_preset(), or scenario.vehicle), not {type(vehicle).__name__}")
     e = entry(name)
     values = resolve_params(name, params)
     factory = e.load()

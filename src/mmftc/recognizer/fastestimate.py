@@ -24,7 +24,7 @@ def _g(d, d0):
 
 
 @njit(cache=True)
-def recognize(window, wts, scales, b, d0, p_fit, p_held, p_typ, qpow, typ_sigma, typ_delta, dhat, u_now,
+def recognize(window, wts, scales, b, d0, p_fit, p_held, p_typ, qpow, held_min, typ_sigma, typ_delta, dhat, u_now,
               mode_hyp, theta, sig_out, dl_out, kind_out, est_sig, est_dl, conf_out):
     """Fill theta (8), the per-mode magnitudes sig_out, dl_out (8, 6) and the estimate (kind,
     sigma, Delta, confidence per actuator) from the window (W, 3, 6) of [present, u/s, r/s].
@@ -160,6 +160,9 @@ def recognize(window, wts, scales, b, d0, p_fit, p_held, p_typ, qpow, typ_sigma,
                 gdl[gi, 2, i] = dhat[i]
             elif deg[2, i] >= deg[3, i]:
                 gdl[gi, 2, i] = shrink[2, i] * dlt[i]
+            elif shrink[3, i] * _g(X[i], d0) >= held_min:
+                gsig[gi, 2, i] = 0.0
+                gdl[gi, 2, i] = held[i]
             else:
                 gdl[gi, 2, i] = shrink[3, i] * (held[i] - u_now[i])
     for t in range(8):

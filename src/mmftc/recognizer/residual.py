@@ -129,7 +129,13 @@ class EstimatingConfig:
     window still mixes samples from before and after a change (quality well below 1), the fitted
     magnitudes are not believed and the typical ones (or normal) take the weight."""
 
+    held_min: float = 0.9
+    """An actuator estimated stuck at c is designed for as stuck (sigma = 0, Delta = c) where its
+    evidence g(D) q g(X) reaches this (clean, excited, not a transient); below, as an offset c - u."""
+
     def __post_init__(self) -> None:
+        if not (0.0 <= self.held_min <= 1.0 or self.held_min == math.inf):
+            raise ValueError(f"EstimatingConfig.held_min = {self.held_min!r} is not allowed: must be in [0, 1] (or inf)")
         if not (0.0 < self.fault_prior <= 1.0):
             raise ValueError(f"EstimatingConfig.fault_prior = {self.fault_prior!r} is not allowed: must be in (0, 1]")
         if not (math.isfinite(self.quality_power) and self.quality_power >= 0):
@@ -173,6 +179,7 @@ class EstimatingRecognizer:
         ec = self.estimator.config
         self._k = (self.estimator._w, self.estimator._s, float(ec.smoothing), float(ec.distinct), float(ec.prior),
                    float(ec.stuck_prior), float(self.config.fault_prior), float(self.config.quality_power),
+                   float(self.config.held_min),
                    np.array([t[0] for t in _TYPICAL]), np.array([t[1] for t in _TYPICAL]))
         self._hyp = np.array([[h[0], -1 if h[1] is None else h[1]] for h in (_MODE_HYP[t] for t in MODES)],
                              dtype=np.int64)
@@ -224,9 +231,13 @@ class EstimatingRecognizer:
             if t_s >= f_s:
                 stuck = (np.ones(k), np.asarray(dhat[idx], dtype=float))
             else:
-                # an actuator stuck at c is compensated as an offset c - u (sigma = 1), see the class doc
-                stuck = (np.ones(k), np.where(off, shrink[OFFSET, idx] * fits.delta[idx],
-                                              shrink[STUCK, idx] * (fits.held[idx] - u_new[idx])))
+                # an actuator stuck at c: designed as stuck (sigma = 0, Delta = c) where the evidence is
+                # clean and excited, otherwise compensated as an offset c - u (sigma = 1); see the class doc
+                sure = shrink[STUCK, idx] * g(fits.X[idx]) >= self.config.held_min
+                held_now = ~off & sure
+                stuck = (np.where(held_now, 0.0, 1.0),
+                         np.where(off, shrink[OFFSET, idx] * fits.delta[idx],
+                                  np.where(sure, fits.held[idx], shrink[STUCK, idx] * (fits.held[idx] - u_new[idx]))))
             out.append(((math.exp(-0.5 * (e_n - e_min)), max(t_l, f_l), max(t_s, f_s)),
                         ((np.ones(k), np.zeros(k)), loe, stuck)))
         return out

@@ -165,6 +165,69 @@ def run_metrics(traj: Trajectory) -> dict:
             "in_stable_range": in_stable_range(traj, m)}
 
 
+IDENTIFY_WITHIN_S = 0.5
+"""A fault counts as identified when the estimate names it within this time of its onset."""
+IDENTIFY_HOLD = 3
+"""... and keeps naming it for this many samples (a one-sample coincidence is not an identification)."""
+EXCITATION_SCALES = tuple(3.0 * s for s in (math.radians(0.1), math.radians(0.1), 10.0, 10.0, 10.0, 10.0))
+"""Per actuator, what a fault must change in the delivered value to be clearly visible: three
+times the estimator's noise scales (0.1 deg for the steers, 10 N·m for the motors)."""
+
+
+def fault_identification(traj: Trajectory) -> dict:
+    """Whether the controller's fault estimate (record columns est_kind_*) named the run's fault.
+
+    The onset is the first sample where the true fault (sigma_*, du_*) is not nominal; the fault
+    is identified when, within ``IDENTIFY_WITHIN_S`` of it, the estimated kind of every actuator is
+    the true one (:func:`mmftc.faults.kind_matches`: normal where healthy, the fault's kind on
+    the faulty ones) for ``IDENTIFY_HOLD`` samples running; the delay is from the onset to the
+    first of them.  ``fault_excited``: over the same window the fault changed what every faulty
+    actuator delivered by more than three noise scales on average (a loss of effectiveness of a
+    command near zero, say, is not: nothing can see it), and for an actuator stuck at a value the
+    command moved by more than that scale (a stuck actuator whose command stays put cannot be told
+    from an offset).  All None where the run has no fault or
+    the controller makes no estimate."""
+    from mmftc.faults import fault_kinds, kind_matches
+    from mmftc.params import ACTUATORS
+
+    out = {"fault_identified": None, "fault_identification_delay_s": None, "fault_excited": None}
+    n = len(traj)
+    if n == 0 or not all(f"sigma_{a}" in traj for a in ACTUATORS):
+        return out
+    sig = traj.matrix([f"sigma_{a}" for a in ACTUATORS])
+    dl = traj.matrix([f"du_{a}" for a in ACTUATORS])
+    faulty = np.flatnonzero(np.any((sig != 1.0) | (dl != 0.0), axis=1))
+    if faulty.size == 0:
+        return out
+    k0 = int(faulty[0])
+    Ts = float(traj.meta.get("Ts", 0.05))
+    k1 = min(n, k0 + int(round(IDENTIFY_WITHIN_S / Ts)) + 1)
+    u = traj.matrix([f"u_{a}" for a in ACTUATORS])
+    true0 = fault_kinds(sig[k0], dl[k0])
+    bad = [i for i, kd in enumerate(true0) if kd != 0]
+    scale = np.asarray(EXCITATION_SCALES)
+    seen = np.abs((sig[k0:k1] - 1.0) * u[k0:k1] + dl[k0:k1])     # what the fault changed
+    moved = u[k0:k1].std(axis=0)                                  # what the command did
+    out["fault_excited"] = bool(all(seen[:, i].mean() > scale[i] and (true0[i] != 3 or moved[i] > scale[i])
+                                    for i in bad))
+    if not all(f"est_kind_{a}" in traj for a in ACTUATORS):
+        return out
+    est = traj.matrix([f"est_kind_{a}" for a in ACTUATORS]).astype(int)
+    run = 0
+    for k in range(k0, n):
+        tk = fault_kinds(sig[k], dl[k])
+        ok = all(kind_matches(tk[i], float(sig[k, i]), float(dl[k, i]), int(est[k, i])) for i in range(6))
+        run = run + 1 if ok else 0
+        if run >= IDENTIFY_HOLD:
+            first = k - IDENTIFY_HOLD + 1
+            delay = (first - k0) * Ts
+            out["fault_identification_delay_s"] = float(delay)
+            out["fault_identified"] = bool(first < k1)
+            return out
+    out["fault_identified"] = False
+    return out
+
+
 def switching_jumps(traj: Trajectory, window_s: float = 1.0) -> dict:
     """Smoothness at the mode switches: the largest change between consecutive samples of any
     commanded wheel torque (N·m) and of any commanded steer angle (rad) within ``window_s``
