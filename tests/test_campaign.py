@@ -34,6 +34,7 @@ def _spec(tmp_path, text, name="c.toml"):
 TINY = """
 name = "tiny"
 controllers = ["mpc", "passive"]
+fault_free_twins = false
 [[families]]
 name = "f"
 scenarios = ["step-steer-20"]
@@ -76,7 +77,8 @@ def test_axes_are_a_cartesian_product(tmp_path):
         """)
     spec, folder = load_campaign_file(p)
     runs = expand(spec, folder)
-    assert len(runs) == 2 * 3 * 2 * (3 * 2 * 2)
+    assert len(runs) == 2 * 3 * 2 * (3 * 2 * 2 + 1)      # with the fault-free twin of each scenario
+    assert sum(r.params["fault_kind"] == "none" for r in runs) == 2 * 3 * 2
     r = next(r for r in runs if r.params["fault_magnitude"] == 100.0 and r.params["mu"] == 0.5)
     assert r.scenario["faults"][0]["value"] == 100.0 and r.scenario["road"]["mu"] == 0.5
     assert r.scenario["speed"] == {"initial": r.params["speed"], "target": r.params["speed"]}
@@ -142,6 +144,7 @@ def test_bad_scheduler_address_is_a_user_error(tmp_path, capsys):
 SLOW = """
 name = "slow"
 controllers = ["mmftcs", "mpc"]
+fault_free_twins = false
 [[families]]
 name = "f"
 scenarios = ["step-steer-20"]
@@ -353,5 +356,5 @@ def test_dry_run_counts_and_runs_nothing(tmp_path, capsys):
     out = tmp_path / "o"
     assert main(["campaign", "faults-1000", "--out", str(out), "--dry-run"]) == 0
     text = capsys.readouterr().out
-    assert "1674 runs, 3 controllers" in text and "wheel-step-sine          1080 runs" in text
+    assert "1692 runs, 3 controllers" in text and "wheel-step-sine          1080 runs" in text
     assert not out.exists()

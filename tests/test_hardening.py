@@ -134,6 +134,7 @@ def test_a_long_error_stays_one_short_line():
 CAMPAIGN = """
 name = "tiny"
 controllers = ["mpc", "passive"]
+fault_free_twins = false
 [[families]]
 name = "f"
 scenarios = ["step-steer-20"]

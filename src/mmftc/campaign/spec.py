@@ -173,6 +173,7 @@ class CampaignSpec(_Spec):
     description: str = ""
     controllers: list[str] = Field(min_length=1, max_length=100)
     families: list[Family] = Field(min_length=1, max_length=MAX_AXIS)
+    fault_free_twins: bool = Field(True, description="also run every scenario fault-free (for the fault costs)")
 
     @model_validator(mode="after")
     def _unique(self):
@@ -281,11 +282,11 @@ def _fault_cases(axes: list[FaultAxis]) -> list[dict]:
     return cases
 
 
-def _n_fault_cases(axes: list[FaultAxis]) -> int:
+def _n_fault_cases(axes: list[FaultAxis], twins: bool = True) -> int:
     """How many cases _fault_cases gives, with the fault-free twin that expand adds."""
     if not axes:
-        return 2
-    n = 0 if any(ax.kind == "none" for ax in axes) else 1
+        return 1 + twins
+    n = 0 if (not twins or any(ax.kind == "none" for ax in axes)) else 1
     for ax in axes:
         if ax.kind == "none":
             n += 1
@@ -321,7 +322,7 @@ def expand(spec: CampaignSpec, folder: Path | str = ".", validate: bool = True) 
     runs: list[Run] = []
     seen: set[str] = set()
     n_runs = sum(len(f.scenarios) * max(1, len(f.speed)) * max(1, len(f.mu)) * max(1, len(f.seed))
-                 * _n_fault_cases(f.faults) for f in spec.families) * len(spec.controllers)
+                 * _n_fault_cases(f.faults, spec.fault_free_twins) for f in spec.families) * len(spec.controllers)
     if n_runs > MAX_RUNS:
         raise UserInputError(f"the campaign {spec.name} expands to {n_runs} runs: at most {MAX_RUNS} are "
                              "allowed; split it into several campaigns")
@@ -337,7 +338,7 @@ def expand(spec: CampaignSpec, folder: Path | str = ".", validate: bool = True) 
         mus = fam.mu or [None]
         seeds = fam.seed or [None]
         cases = _fault_cases(fam.faults)
-        if not any(c["fault_kind"] == "none" for c in cases):
+        if spec.fault_free_twins and not any(c["fault_kind"] == "none" for c in cases):
             # the fault-free twin of every scenario, for the fault costs (summary.with_fault_costs)
             cases.append({"fault_kind": "none", "fault_actuators": None, "fault_magnitude": None,
                           "fault_onset": None, "mode": 8, "_modes": [], "_faults": []})
