@@ -27,9 +27,9 @@ from mmftc.params import Vehicle
 from mmftc.recognizer import make_recognizer
 from mmftc.recognizer.recognizer import Recognizer, Residual
 from mmftc.recognizer.estimator import EstimatorConfig
-from mmftc.recognizer.residual import ResidualConfig
+from mmftc.recognizer.residual import EstimatingConfig, ResidualConfig
 
-_RES, _EST = ResidualConfig(), EstimatorConfig()
+_RES, _EST, _ESTG = ResidualConfig(), EstimatorConfig(), EstimatingConfig()
 RESIDUAL_PARAMS: tuple[Param, ...] = (
     Param("residual_steer_scale", _RES.steer_scale, "residual recognizer: one standard deviation of a steer residual, rad",
           float, 0.0, lo_open=True),
@@ -47,13 +47,21 @@ ESTIMATE_PARAMS: tuple[Param, ...] = (
           float, 0.0, 1.0, lo_open=True),
     Param("estimate_stuck_prior", _EST.stuck_prior, "fault estimate: prior of 'stuck at a value'",
           float, 0.0, 1.0, lo_open=True),
+    Param("estimate_window", _EST.window, "fault estimate: samples the fits look back over", int, 2, 100),
+    Param("estimate_quality_power", _ESTG.quality_power,
+          "fault estimate: power of the fit quality on a fitted variant's degree (0: quality ignored)", float, 0.0, 100.0),
+    Param("estimate_held_min", _ESTG.held_min,
+          "fault estimate: evidence above which a stuck actuator is designed as stuck (sigma = 0); above 1: never",
+          float, 0.0, 2.0),
 )
 _SETTINGS = {
     "residual": {"residual_steer_scale": "steer_scale", "residual_torque_scale": "torque_scale",
                  "residual_smoothing": "smoothing", "fault_prior": "fault_prior"},
     "estimating": {"residual_steer_scale": "steer_scale", "residual_torque_scale": "torque_scale",
                    "residual_smoothing": "smoothing", "fault_prior": "fault_prior",
-                   "estimate_distinct": "distinct", "estimate_prior": "prior", "estimate_stuck_prior": "stuck_prior"},
+                   "estimate_distinct": "distinct", "estimate_prior": "prior", "estimate_stuck_prior": "stuck_prior",
+                   "estimate_window": "window", "estimate_quality_power": "quality_power",
+                   "estimate_held_min": "held_min"},
 }
 _ALL_SETTINGS = {k for m in _SETTINGS.values() for k in m}
 

@@ -18,6 +18,6 @@ def make_recognizer(kind: str, **settings) -> Recognizer:
     if kind == "residual":
         return ResidualRecognizer(ResidualConfig(**settings))
     if kind == "estimating":
-        prior = settings.pop("fault_prior", EstimatingConfig().fault_prior)
-        return EstimatingRecognizer(EstimatingConfig(estimator=EstimatorConfig(**settings), fault_prior=prior))
+        own = {k: settings.pop(k) for k in ("fault_prior", "quality_power", "held_min") if k in settings}
+        return EstimatingRecognizer(EstimatingConfig(estimator=EstimatorConfig(**settings), **own))
     raise ValueError(f"recognizer = {kind!r} is not allowed: must be 'estimating', 'residual' or 'fuzzy'")

@@ -134,8 +134,9 @@ class EstimatingConfig:
     evidence g(D) q g(X) reaches this (clean, excited, not a transient); below, as an offset c - u."""
 
     def __post_init__(self) -> None:
-        if not (0.0 <= self.held_min <= 1.0 or self.held_min == math.inf):
-            raise ValueError(f"EstimatingConfig.held_min = {self.held_min!r} is not allowed: must be in [0, 1] (or inf)")
+        if not (math.isfinite(self.held_min) and self.held_min >= 0.0):
+            raise ValueError(f"EstimatingConfig.held_min = {self.held_min!r} is not allowed: must be >= 0 "
+                             "(above 1: never designed as stuck)")
         if not (0.0 < self.fault_prior <= 1.0):
             raise ValueError(f"EstimatingConfig.fault_prior = {self.fault_prior!r} is not allowed: must be in (0, 1]")
         if not (math.isfinite(self.quality_power) and self.quality_power >= 0):
