@@ -178,15 +178,35 @@ def summary_markdown(s: dict, wall: dict | None = None) -> str:
                      f"{_fmt(y.get('p50'))} / {_fmt(y.get('p90'))} / {_fmt(y.get('p99'))} / {_fmt(y.get('max'))} | "
                      f"{_fmt(yr.get('p50'))} / {_fmt(yr.get('p90'))} | {_fmt(af.get('p50'))} / {_fmt(af.get('p90'))} | "
                      f"{_fmt(k.get('p90'))} |")
+    lines += ["", "Fault costs (yaw-rate RMS above the same controller's fault-free run of the same scenario, "
+              "rad/s), the cost over the single MPC's on the same scenario (where the MPC's exceeds "
+              f"{MPC_COST_FLOOR:g} rad/s), and the share of runs whose fault the estimate named within "
+              "0.5 s (all runs with an estimate; single-actuator runs whose fault was clearly excited):", "",
+              "| controller | fault cost p50 / p90 / p99 / max | cost over mpc's p50 / p90 | identified | "
+              "identified, excited single | identification delay p50 / p90 (s) |",
+              "| --- | --- | --- | --- | --- | --- |"]
+    for c, st in s["controllers"].items():
+        fc, rt, dl = (st.get(m) or {} for m in ("fault_cost_rms", "fault_cost_ratio_vs_mpc",
+                                                "fault_identification_delay_s"))
+        lines.append(f"| {c} | {_fmt(fc.get('p50'))} / {_fmt(fc.get('p90'))} / {_fmt(fc.get('p99'))} / "
+                     f"{_fmt(fc.get('max'))} | {_fmt(rt.get('p50'))} / {_fmt(rt.get('p90'))} | "
+                     f"{_fmt(st.get('fault_identified_share'), '.3f')} | "
+                     f"{_fmt(st.get('fault_identified_share_excited_single'), '.3f')} | "
+                     f"{_fmt(dl.get('p50'))} / {_fmt(dl.get('p90'))} |")
     lines += ["", "By family (the pass shares count the runs of that manoeuvre):", "",
               "| family | controller | runs | stable share | in stable range | ISO 3888-2 pass | sine-with-dwell pass "
-              "| yaw-rate error max p50 / p90 |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+              "| yaw-rate error max p50 / p90 | fault cost p50 | cost over mpc's p50 / p90 | identified |",
+              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for f, d in s["by_family"].items():
         for c, st in d.items():
             lines.append(f"| {f} | {c} | {st['runs']} | {_fmt(st['stable_share'], '.3f')} | "
                          f"{_fmt(st['in_stable_range_share'], '.3f')} | {_fmt(st['dlc_pass_share'], '.3f')} | "
                          f"{_fmt(st['swd_pass_share'], '.3f')} | "
-                         f"{_fmt(st['yaw_rate_error_max_p50'])} / {_fmt(st['yaw_rate_error_max_p90'])} |")
+                         f"{_fmt(st['yaw_rate_error_max_p50'])} / {_fmt(st['yaw_rate_error_max_p90'])} | "
+                         f"{_fmt(st.get('fault_cost_rms_p50'))} | "
+                         f"{_fmt((st.get('fault_cost_ratio_vs_mpc') or {}).get('p50'))} / "
+                         f"{_fmt((st.get('fault_cost_ratio_vs_mpc') or {}).get('p90'))} | "
+                         f"{_fmt(st.get('fault_identified_share'), '.3f')} |")
     lines += ["", "![yaw-rate error](figures/yaw_rate_error.png)", "",
               "![stable share against fault magnitude](figures/stable_vs_magnitude.png)", ""]
     return "\n".join(lines)
