@@ -139,3 +139,14 @@ def test_paper_metrics_are_unchanged(tmp_path):
                     assert g == pytest.approx(v, rel=1e-9, abs=1e-12), (test, ctrl, k, g, v)
                 else:
                     assert g == v, (test, ctrl, k, g, v)
+
+
+def test_the_bench_step_measurements_run():
+    """Not a timing test: the step and its breakdown that `mmftc bench` measures run on the
+    current interfaces (each part a positive time; the breakdown names every part)."""
+    from mmftc.bench import _representative, _step_time, step_breakdown
+    sc, obs, ctrl = _representative()
+    assert _step_time(ctrl, obs, 3) > 0
+    parts = step_breakdown(3)
+    assert {"linearise", "observer_update", "recognizer", "eight_qps", "blend", "observer_record"} <= set(parts)
+    assert all(v > 0 for k, v in parts.items() if k != "modes_needing_the_solver")

@@ -29,7 +29,6 @@ import time
 import numpy as np
 
 from mmftc.faults import MODES
-from mmftc.recognizer.recognizer import Residual
 
 
 def _median_us(fn, repeat: int) -> float:
@@ -86,19 +85,18 @@ def step_breakdown(repeat: int = 500) -> dict:
     dhat = ost.delta_hat
     ctx = bank.prepare(obs)
     ost2 = bank.observer.update(ost, obs.x)
-    rec = ctrl.recognizer
-    rec_state = ctrl.state.recognizer
-    residual = Residual(ost2.delta_raw, np.asarray(obs.u_prev, dtype=float))
-    lam = rec.recognize(rec_state, obs, residual)[0].lambdas
-    results = bank.solve(ctx, MODES, dhat)
+    state = ctrl.state
+    _, rec = ctrl.recognise(state, obs, ost2)
+    mags = ctrl.magnitudes(obs, rec, MODES)
+    results = bank.solve(ctx, MODES, dhat, mags)
 
     ws = bank._fast_ws.get(8)
     out = {
         "linearise": _median_us(lambda: bank.prepare(obs), repeat),
         "observer_update": _median_us(lambda: bank.observer.update(ost, obs.x), repeat),
-        "recognizer": _median_us(lambda: rec.recognize(rec_state, obs, residual), repeat),
-        "eight_qps": _median_us(lambda: bank.solve(ctx, MODES, dhat), repeat),
-        "blend": _median_us(lambda: ctrl.combine(obs, results, lam), repeat),
+        "recognizer": _median_us(lambda: ctrl.recognise(state, obs, ost2), repeat),
+        "eight_qps": _median_us(lambda: bank.solve(ctx, MODES, dhat, mags), repeat),
+        "blend": _median_us(lambda: ctrl.combine(obs, results, rec), repeat),
         "observer_record": _median_us(lambda: bank.observer.record(ost2, ctx.xi0, ctx.model, results[8].u), repeat),
     }
     out["modes_needing_the_solver"] = int((~ws.FEAS).sum()) if ws is not None else None

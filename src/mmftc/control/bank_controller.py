@@ -114,6 +114,7 @@ class BankController(StatefulController):
         if name is not None:
             self.name = name
         self.bank = ControllerBank(vehicle, Ts, config if config is not None else bank_config(**bank_params), modes)
+        self._lim = (np.asarray(vehicle.limits.u_max, dtype=float), np.asarray(vehicle.limits.rate_max[:2]) * Ts)
         self.reset()
 
     def initial_state(self) -> BankControllerState:
@@ -126,12 +127,14 @@ class BankController(StatefulController):
     def deliverable(self, state: BankControllerState, u_prev) -> np.ndarray:
         """What healthy actuators could deliver of the previous command: its steer rate limited from
         the steer then in force, every entry to its magnitude limit."""
-        prev = np.zeros(6)
-        if state.steer_prev is not None:
-            prev[:2] = state.steer_prev
-        else:
-            prev[:2] = np.asarray(u_prev, dtype=float)[:2]
-        return self.vehicle.limits.saturate(u_prev, prev, self.Ts)
+        u = np.asarray(u_prev, dtype=float)
+        prev = u if state.steer_prev is None else state.steer_prev
+        lim = self._lim
+        out = np.minimum(np.maximum(u, -lim[0]), lim[0])
+        for i in (0, 1):     # the steer rate, then the angle (ActuatorLimits.saturate, in floats)
+            x = min(max(float(u[i]), float(prev[i]) - lim[1][i]), float(prev[i]) + lim[1][i])
+            out[i] = min(max(x, -lim[0][i]), lim[0][i])
+        return out
 
     def recognise(self, state: BankControllerState, obs: Observation, ost: ObserverState | None):
         """Hook run after the observer update and before the QPs: the new state and the

@@ -129,9 +129,12 @@ class FaultEstimator:
 
     def update(self, window: np.ndarray, residual, u_cmd) -> np.ndarray:
         """The window after one more sample (a new array)."""
-        new = np.stack([np.ones(6), np.asarray(u_cmd, dtype=float) / self._s,
-                        np.asarray(residual, dtype=float) / self._s])
-        return np.concatenate([new[None], window[:-1]])
+        out = np.empty_like(window)
+        out[1:] = window[:-1]
+        out[0, 0] = 1.0
+        out[0, 1] = np.asarray(u_cmd, dtype=float) / self._s
+        out[0, 2] = np.asarray(residual, dtype=float) / self._s
+        return out
 
     def sums(self, window: np.ndarray) -> np.ndarray:
         """(6, 6) weighted sums [n, Su, Suu, Sr, Sur, Srr] per actuator, weights f^j."""

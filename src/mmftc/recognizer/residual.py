@@ -280,8 +280,8 @@ class EstimatingRecognizer:
         fastestimate.recognize(window, *self._k, np.asarray(dhat, dtype=float),
                                np.asarray(residual.u_cmd, dtype=float), self._hyp, theta, sigma, delta, kind,
                                est_s, est_d, conf)
-        est = FaultEstimate(kind=tuple(int(k) for k in kind), sigma=tuple(est_s.tolist()),
-                            delta=tuple(est_d.tolist()), stuck=tuple(bool(k == STUCK) for k in kind),
-                            confidence=tuple(conf.tolist()))
+        kinds = tuple(kind.tolist())
+        est = FaultEstimate(kind=kinds, sigma=tuple(est_s.tolist()), delta=tuple(est_d.tolist()),
+                            stuck=tuple(k == STUCK for k in kinds), confidence=tuple(conf.tolist()))
         return Recognition(lambdas=normalise(theta), features=np.concatenate([residual.delta_raw, residual.u_cmd]),
                            info={"residual": 1.0}, magnitudes=(sigma, delta), estimate=est)
