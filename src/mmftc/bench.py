@@ -332,6 +332,9 @@ def run_bench(repeat: int = 200, quick: bool = False) -> dict:
     res: dict = {}
     sc, obs, ctrl = _representative()
     res["mmftcs_step_us"] = _step_time(ctrl, obs, repeat)
+    typical = make_controller("mmftcs-typical", sc.vehicle, sc.Ts)   # side by side: the estimate's cost
+    typical.step(obs)
+    res["mmftcs_typical_step_us"] = _step_time(typical, obs, repeat)
     bank = ctrl.bank
     dhat = ctrl.state.observer.delta_hat
     res["bank_step_us"] = _median_us(lambda: bank.solve(bank.prepare(obs), MODES, dhat), repeat)

@@ -64,7 +64,7 @@ class StepContext:
     mu: float
 
 
-SIGMA_STEP = 0.02
+SIGMA_STEP = 0.05
 """Resolution of the effectiveness a design is made for when the magnitudes are estimated: the
 Riccati schedule is cached per mode, grid speed, road friction and sigma rounded to this step."""
 
