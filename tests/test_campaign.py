@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -358,3 +359,28 @@ def test_dry_run_counts_and_runs_nothing(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "1692 runs, 3 controllers" in text and "wheel-step-sine          1080 runs" in text
     assert not out.exists()
+
+
+def test_controller_parameters_in_a_spec(tmp_path):
+    """controller_params sets make_controller's parameters; they are checked when the spec is read,
+    change the run ids, and reach the controller."""
+    from mmftc.campaign.runner import execute_run
+    base = TINY.replace('controllers = ["mpc", "passive"]', 'controllers = ["mpc", "passive"]\n'
+                        'controller_params = { mpc = { horizon = 3 } }')
+    spec, folder = load_campaign_file(_spec(tmp_path, base))
+    runs = expand(spec, folder)
+    plain = expand(*load_campaign_file(_spec(tmp_path, TINY, "plain.toml")))
+    mpc = [r for r in runs if r.controller == "mpc"]
+    assert all(r.controller_params == {"horizon": 3} for r in mpc)
+    assert all(r.controller_params == {} for r in runs if r.controller == "passive")
+    assert {r.run_id for r in mpc}.isdisjoint(r.run_id for r in plain)
+    assert {r.run_id for r in runs if r.controller == "passive"} == {r.run_id for r in plain if r.controller == "passive"}
+    row = execute_run(mpc[0])
+    assert row["status"] == "ok" and row["controller_params"] == '{"horizon": 3}'
+    for bad, msg in (("{ mpc = { horizon = 0 } }", "controller_params.mpc: controller 'mpc': horizon = 0 is not allowed"),
+                     ("{ mpc = { nope = 1 } }", "has no parameter 'nope'"),
+                     ("{ oracle = { horizon = 3 } }", "'oracle' is not one of this campaign's controllers")):
+        p = _spec(tmp_path, TINY.replace('controllers = ["mpc", "passive"]',
+                                         f'controllers = ["mpc", "passive"]\ncontroller_params = {bad}'), "bad.toml")
+        with pytest.raises(UserInputError, match=re.escape(msg)):
+            load_campaign_file(p)

@@ -45,9 +45,10 @@ import itertools
 import json
 import math
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
+from typing import Any
 from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
@@ -174,6 +175,8 @@ class CampaignSpec(_Spec):
     controllers: list[str] = Field(min_length=1, max_length=100)
     families: list[Family] = Field(min_length=1, max_length=MAX_AXIS)
     fault_free_twins: bool = Field(True, description="also run every scenario fault-free (for the fault costs)")
+    controller_params: dict[str, dict[str, Any]] = Field(
+        default_factory=dict, description="per controller, its parameters (mmftc controllers --params NAME)")
 
     @model_validator(mode="after")
     def _unique(self):
@@ -196,10 +199,12 @@ class Run:
     """The scenario as a dict (a parsed TOML), with the campaign's values applied."""
     params: dict
     """The axis values of this run (the columns that say what was varied)."""
+    controller_params: dict = field(default_factory=dict)
+    """The controller's parameters (``make_controller``'s), from the spec's ``controller_params``."""
 
 
 def parse_campaign(data: dict, source: str = "<memory>") -> CampaignSpec:
-    from mmftc.control.registry import controller_names
+    from mmftc.control.registry import controller_names, resolve_params
     try:
         spec = CampaignSpec.model_validate(data)
     except ValidationError as e:
@@ -209,6 +214,14 @@ def parse_campaign(data: dict, source: str = "<memory>") -> CampaignSpec:
         if c not in known:
             raise UserInputError(f"{source}: controllers[{i}] = {c!r} is not a controller: "
                                  f"allowed {', '.join(known)}")
+    for c, params in spec.controller_params.items():
+        if c not in spec.controllers:
+            raise UserInputError(f"{source}: controller_params.{c}: {c!r} is not one of this campaign's "
+                                 f"controllers ({', '.join(spec.controllers)})")
+        try:
+            resolve_params(c, params)
+        except UserInputError as e:
+            raise UserInputError(f"{source}: controller_params.{c}: {e}") from None
     return spec
 
 
@@ -310,8 +323,11 @@ def _within_run(modes: list[dict], scenario: dict) -> list[dict]:
     return [m for i, m in enumerate(modes) if not (i == 2 and m["mode"] == 8 and m["start"] > last + 1e-9)]
 
 
-def _run_id(scenario: dict, controller: str) -> str:
-    blob = json.dumps({"scenario": scenario, "controller": controller}, sort_keys=True, default=str)
+def _run_id(scenario: dict, controller: str, controller_params: dict | None = None) -> str:
+    what = {"scenario": scenario, "controller": controller}
+    if controller_params:          # (no parameters: the id runs of earlier versions had)
+        what["controller_params"] = controller_params
+    blob = json.dumps(what, sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
@@ -369,11 +385,15 @@ def expand(spec: CampaignSpec, folder: Path | str = ".", validate: bool = True) 
                 except UserInputError as e:
                     raise UserInputError(f"{e} (generated with {json.dumps(sc_params, default=str)})") from None
             for c in spec.controllers:
-                rid = _run_id(d, c)
+                cp = dict(spec.controller_params.get(c, {}))
+                rid = _run_id(d, c, cp)
                 if rid in seen:     # two axes that produce the same scenario: run it once
                     continue
                 seen.add(rid)
-                runs.append(Run(rid, c, d, {"run_id": rid, "controller": c, **sc_params}))
+                cols = {"run_id": rid, "controller": c, **sc_params}
+                if cp:
+                    cols["controller_params"] = json.dumps(cp, sort_keys=True)
+                runs.append(Run(rid, c, d, cols, cp))
     return runs
 
 
