@@ -379,6 +379,8 @@ def expand(spec: CampaignSpec, folder: Path | str = ".", validate: bool = True) 
                          d.get("speed", {}).get("initial"), "mu": mu, "seed": seed,
                          **{k: c for k, c in case.items() if not k.startswith("_")}}
             d["name"] = label
+            # the scenario without its faults: what a run shares with its fault-free twin
+            sc_params["scenario_key"] = _run_id({k: x for k, x in d.items() if k not in ("modes", "faults")}, "")
             if validate:
                 try:
                     parse_scenario(d, f"{where} {label}")

@@ -80,13 +80,17 @@ MPC_COST_FLOOR = 1e-3
 
 
 def _twin_key(r: dict) -> tuple:
+    """The scenario without its faults and the controller (with its parameters); rows written
+    before ``scenario_key`` existed fall back to TWIN_KEYS."""
+    if r.get("scenario_key"):
+        return (r["scenario_key"], r.get("controller"), r.get("controller_params"))
     return tuple(r.get(k) for k in TWIN_KEYS)
 
 
 def with_fault_costs(rows: list[dict]) -> list[dict]:
     """Each row with ``fault_cost_rms``: its yaw-rate RMS above its fault-free twin's (the run of
-    the same family, manoeuvre, speed, friction, seed and controller with ``fault_kind = "none"``,
-    which the campaign adds itself); None for the fault-free runs themselves and where the twin
+    the same scenario less its faults, with the same controller, ``fault_kind = "none"``, which the
+    campaign adds itself, in whichever family it was made); None for the fault-free runs themselves and where the twin
     has not run or failed.  New dicts; the rows given are not changed."""
     free = {_twin_key(r): r.get("yaw_rate_error_rms") for r in rows
             if r.get("fault_kind") == "none" and r.get("status") == "ok"}
