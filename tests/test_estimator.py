@@ -144,3 +144,28 @@ def test_the_compiled_recognition_equals_the_numpy_reference():
         np.testing.assert_allclose(ra.estimate.confidence, rb.estimate.confidence, rtol=1e-12)
         kinds |= set(ra.estimate.kind)
     assert kinds == {0, 1, 2, 3}          # every hypothesis was the estimate somewhere
+
+
+def test_a_single_stuck_wheel_in_the_lane_change():
+    """The front-right motor stuck at 298 N·m from 2 s in the ISO 3888-2 lane change at 40 km/h:
+    the MMFTCS names it within 0.5 s, and commands the other motors no more than the fault-oracle
+    (told the true fault) does, plus 20 %."""
+    import mmftc
+    from mmftc.sim.metrics import fault_identification
+    from mmftc.sim.scenario import parse_scenario, read_toml, shipped_dir
+
+    d = read_toml(shipped_dir() / "iso3888-2-40kmh.toml")
+    d["faults"] = [{"actuators": ["T_fr"], "kind": "stuck", "value": 298.0, "start": 2.0}]
+    sc = parse_scenario(d)
+    peak = {}
+    for name in ("mmftcs", "fault-oracle"):
+        tr = mmftc.simulate(sc, mmftc.make_controller(name, sc.vehicle, sc.Ts))
+        after = tr["t"] >= 2.0
+        peak[name] = max(np.abs(tr[f"u_{a}"][after]).max() for a in ("T_fl", "T_rl", "T_rr"))
+        if name == "mmftcs":
+            fi = fault_identification(tr)
+            assert fi["fault_identified"] and fi["fault_identification_delay_s"] <= 0.5
+            win = after & (tr["t"] <= 2.5 + 1e-9)
+            named = (tr["est_stuck_T_fr"][win] == 1.0) & (np.abs(tr["est_delta_T_fr"][win] - 298.0) < 15.0)
+            assert named.any()                 # stuck, at its value, within 0.5 s
+    assert peak["mmftcs"] <= 1.2 * peak["fault-oracle"]
