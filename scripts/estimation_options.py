@@ -21,6 +21,7 @@ OPTIONS = [
     ("Table 2's magnitudes only (mmftcs-typical)", "mmftcs-typical", {}),
     ("estimated, fit quality ignored", "mmftcs", {"estimate_quality_power": 0.0}),
     ("estimated, stuck never designed as stuck", "mmftcs", {"estimate_held_min": 2.0}),
+    ("estimated, every stuck reading designed as stuck", "mmftcs", {"estimate_held_min": 0.0}),
     ("estimated, window 12 samples", "mmftcs", {"estimate_window": 12}),
     ("estimated (mmftcs, the default)", "mmftcs", {}),
     ("the true fault (fault-oracle)", "fault-oracle", {}),
