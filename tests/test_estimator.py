@@ -169,3 +169,17 @@ def test_a_single_stuck_wheel_in_the_lane_change():
             named = (tr["est_stuck_T_fr"][win] == 1.0) & (np.abs(tr["est_delta_T_fr"][win] - 298.0) < 15.0)
             assert named.any()                 # stuck, at its value, within 0.5 s
     assert peak["mmftcs"] <= 1.2 * peak["fault-oracle"]
+
+
+def test_the_deliverable_command_is_the_actuator_limits():
+    """BankController.deliverable (plain floats, for speed) equals ActuatorLimits.saturate."""
+    import mmftc
+    from mmftc.control.bank_controller import BankControllerState
+    veh = mmftc.vehicle_preset()
+    c = mmftc.make_controller("mmftcs", veh, 0.05)
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        u = rng.uniform(-1.5, 1.5, 6) * np.r_[0.6, 0.1, 900, 900, 900, 900]
+        steer = rng.uniform(-0.6, 0.6, 2) * np.r_[1, 0.1]
+        st = BankControllerState(observer=None, steer_prev=steer)
+        np.testing.assert_array_equal(c.deliverable(st, u), veh.limits.saturate(u, np.r_[steer, 0, 0, 0, 0], 0.05))
