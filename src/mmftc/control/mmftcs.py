@@ -102,7 +102,7 @@ class _Recognising(BankController):
         residual = None
         if ost is not None:
             u_prev = np.asarray(obs.u_prev, dtype=float)
-            if self.recognizer.name == "estimating":
+            if getattr(self.recognizer, "reads_deliverable", False):
                 # the residual against what healthy actuators could have delivered of the command
                 u_ok = self.deliverable(state, u_prev)
                 residual = Residual(ost.delta_raw + u_prev - u_ok, u_ok, ost.delta_hat)

@@ -171,6 +171,9 @@ class EstimatingRecognizer:
     """
 
     name = "estimating"
+    reads_deliverable = True
+    """Its Residual's command is what healthy actuators could have delivered of the previous
+    command (rate and magnitude limited), and delta_raw the residual against that."""
 
     def __init__(self, config: EstimatingConfig | None = None, compiled: bool | None = None):
         self.config = config or EstimatingConfig()
