@@ -89,8 +89,8 @@ class BankControllerState:
     weights: np.ndarray | None = None
     """The filtered mode weights lambda (None before the first sample, or without a blend)."""
     steer_prev: np.ndarray | None = None
-    """The steer in force at the previous sample (from the measured state), from which the steer
-    rate limit of the previous command counts."""
+    """What healthy steer actuators would deliver now: a model of them, rate- and angle-limited,
+    driven by the commands (:meth:`BankController.deliverable`); None before the first sample."""
 
 
 class BankController(StatefulController):
@@ -98,8 +98,6 @@ class BankController(StatefulController):
 
     PARAMS = BANK_PARAMS
     uses_observer = True
-    keeps_steer = False
-    """Keep the steer in force in the state (for :meth:`deliverable`; the recognising ones do)."""
 
     def __init__(self, vehicle: Vehicle, Ts: float, *, name: str | None = None, config: BankConfig | None = None,
                  modes=None, **params):
@@ -125,8 +123,10 @@ class BankController(StatefulController):
         super().reset()
 
     def deliverable(self, state: BankControllerState, u_prev) -> np.ndarray:
-        """What healthy actuators could deliver of the previous command: its steer rate limited from
-        the steer then in force, every entry to its magnitude limit."""
+        """What healthy actuators would have delivered of the previous command: its steers rate
+        limited from what healthy steers would have delivered before (``state.steer_prev``, a model
+        of them driven by the commands, not the measured steer: a steer stuck where it is must not
+        make the model's steer stay there too), every entry to its magnitude limit."""
         u = np.asarray(u_prev, dtype=float)
         prev = u if state.steer_prev is None else state.steer_prev
         lim = self._lim
@@ -172,8 +172,6 @@ class BankController(StatefulController):
             ost = self.bank.observer.update(ost, obs.x)
         dhat = ost.delta_hat if ost is not None else np.zeros(6)
         state, rec = self.recognise(state, obs, ost)
-        if self.keeps_steer:
-            state = replace(state, steer_prev=ctx.steer_now)
         modes = self.select(obs, rec)
         results = self.bank.solve(ctx, modes, dhat, self.magnitudes(obs, rec, modes))
         u, status, info = self.combine(obs, results, rec)

@@ -83,7 +83,6 @@ class _Recognising(BankController):
     """A bank controller that runs a recognizer every sample (after the observer update)."""
 
     PARAMS = BANK_PARAMS + RESIDUAL_PARAMS + ESTIMATE_PARAMS
-    keeps_steer = True
 
     @classmethod
     def params_for(cls, fixed) -> tuple[Param, ...]:
@@ -106,6 +105,7 @@ class _Recognising(BankController):
                 # the residual against what healthy actuators could have delivered of the command
                 u_ok = self.deliverable(state, u_prev)
                 residual = Residual(ost.delta_raw + u_prev - u_ok, u_ok, ost.delta_hat)
+                state = replace(state, steer_prev=u_ok[:2])
             else:
                 residual = Residual(ost.delta_raw, u_prev, ost.delta_hat)
         rec, memory = self.recognizer.recognize(state.recognizer, obs, residual)
