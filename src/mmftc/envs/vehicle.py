@@ -42,7 +42,7 @@ import numpy as np
 from gymnasium import spaces
 
 from mmftc.control.base import Command, Status
-from mmftc.params import ACTUATORS, STATE_NAMES, WHEELS
+from mmftc.params import ACTUATORS, STATE_NAMES
 from mmftc.sim.loop import REF_NAMES, ClosedLoop, Control, control
 
 OBS_NAMES: tuple[str, ...] = (tuple(STATE_NAMES) + tuple(REF_NAMES)
@@ -97,7 +97,7 @@ class FaultTolerantVehicleEnv(gym.Env):
                  w_slip: float = 1.0, cost_cap: float = 10.0, spin_penalty: float = 100.0,
                  render_mode: str | None = None):
         from mmftc.errors import UserInputError
-        from mmftc.sim.scenario import load_scenario, parse_scenario
+        from mmftc.sim.scenario import load_scenario
 
         if action_mode not in ("direct", "correction"):
             raise UserInputError(f"action_mode = {action_mode!r} is not allowed: must be 'direct' or 'correction'")

@@ -121,8 +121,8 @@ class FaultEstimator:
 
     def __init__(self, config: EstimatorConfig | None = None):
         self.config = config or EstimatorConfig()
-        self._s = self.config.scales()
-        self._w = (1.0 - self.config.smoothing) ** np.arange(self.config.window)
+        self.scale = self.config.scales()
+        self.weights = (1.0 - self.config.smoothing) ** np.arange(self.config.window)
 
     def initial_state(self) -> np.ndarray:
         return np.zeros((self.config.window, 3, 6))
@@ -132,13 +132,13 @@ class FaultEstimator:
         out = np.empty_like(window)
         out[1:] = window[:-1]
         out[0, 0] = 1.0
-        out[0, 1] = np.asarray(u_cmd, dtype=float) / self._s
-        out[0, 2] = np.asarray(residual, dtype=float) / self._s
+        out[0, 1] = np.asarray(u_cmd, dtype=float) / self.scale
+        out[0, 2] = np.asarray(residual, dtype=float) / self.scale
         return out
 
     def sums(self, window: np.ndarray) -> np.ndarray:
         """(6, 6) weighted sums [n, Su, Suu, Sr, Sur, Srr] per actuator, weights f^j."""
-        w = self._w[:, None] * window[:, 0]
+        w = self.weights[:, None] * window[:, 0]
         u, r = window[:, 1], window[:, 2]
         return np.stack([w.sum(0), (w * u).sum(0), (w * u * u).sum(0), (w * r).sum(0),
                          (w * u * r).sum(0), (w * r * r).sum(0)], axis=1)
@@ -165,7 +165,7 @@ class FaultEstimator:
         E = b * np.maximum(np.stack([srr, e_l, e_o, e_h]), 0.0)
         D = b * np.maximum(np.stack([np.zeros(6), d_l, d_o, d_h]), 0.0)
         X = b * np.maximum(suu - su * su / n_, 0.0)
-        return Fits(E=E, D=D, a=a, delta=dl * self._s, held=c * self._s, X=X)
+        return Fits(E=E, D=D, a=a, delta=dl * self.scale, held=c * self.scale, X=X)
 
     def distinct(self, D):
         """g(D): 0 where a hypothesis cannot be told from normal, towards 1 where it clearly can."""

@@ -181,7 +181,7 @@ class EstimatingRecognizer:
         self.compiled = use_compiled(compiled)
         """The compiled kernel (``fastestimate.py``) or this numpy reference (the same numbers)."""
         ec = self.estimator.config
-        self._k = (self.estimator._w, self.estimator._s, float(ec.smoothing), float(ec.distinct), float(ec.prior),
+        self._k = (self.estimator.weights, self.estimator.scale, float(ec.smoothing), float(ec.distinct), float(ec.prior),
                    float(ec.stuck_prior), float(self.config.fault_prior), float(self.config.quality_power),
                    float(self.config.held_min),
                    np.array([t[0] for t in _TYPICAL]), np.array([t[1] for t in _TYPICAL]))
@@ -201,7 +201,7 @@ class EstimatingRecognizer:
         p_fit = est.config.prior
         p_held = est.config.stuck_prior
         n, su, suu, sr, sur, srr = sums.T
-        sc = est._s
+        sc = est.scale
         adeg = est.degrees(fits)
         u_new = np.asarray(u_now, dtype=float)
         shrink = est.shrink(fits)
