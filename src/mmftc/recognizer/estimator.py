@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -65,11 +66,14 @@ class EstimatorConfig:
     prior: float = 0.1
     """Prior weight of a fitted faulty hypothesis against the normal one (1)."""
     stuck_prior: float = 0.05
+    """Prior of 'stuck at a value' (a little below the others: with a steady command it explains
+    the data exactly as well as they do, and then they are the likelier reading)."""
     window: int = 6
     """Samples the fits look back over (with weights f^j): after a change, the samples from
     before it are forgotten entirely within this many samples."""
-    """Prior of 'stuck at a value' (a little below the others: with a steady command it explains
-    the data exactly as well as they do, and then they are the likelier reading)."""
+    memory: float = 20.0
+    """Most information the slope memory lends a window whose command did not move (scaled
+    squared residual units, like the misfits); 0: no memory (each window judged alone)."""
 
     def __post_init__(self) -> None:
         for n in ("steer_scale", "torque_scale", "distinct"):
@@ -78,6 +82,8 @@ class EstimatorConfig:
                 raise ValueError(f"EstimatorConfig.{n} = {v!r} is not allowed: must be > 0")
         if not (isinstance(self.window, int) and 2 <= self.window <= 100):
             raise ValueError(f"EstimatorConfig.window = {self.window!r} is not allowed: must be an integer in 2..100")
+        if not (math.isfinite(self.memory) and self.memory >= 0):
+            raise ValueError(f"EstimatorConfig.memory = {self.memory!r} is not allowed: must be >= 0 (0: no memory)")
         for n in ("smoothing", "prior", "stuck_prior"):
             v = getattr(self, n)
             if not (0.0 < v <= 1.0):
@@ -85,6 +91,18 @@ class EstimatorConfig:
 
     def scales(self) -> np.ndarray:
         return np.array([self.steer_scale] * 2 + [self.torque_scale] * 4)
+
+
+class EstimatorState(NamedTuple):
+    """The estimator's memory: the last ``window`` samples and the slope memory."""
+
+    window: np.ndarray
+    """(window, 3, 6): [present, u/s, r/s] per actuator, newest first."""
+    slope: np.ndarray
+    """(6,) the slope dr/du of the last windows whose command moved (0 normal or an offset,
+    sigma - 1 a loss of effectiveness, -1 stuck), in [-1, 0]."""
+    info: np.ndarray
+    """(6,) how much command movement that slope was measured over (X of those windows)."""
 
 
 @dataclass(frozen=True)
@@ -104,6 +122,20 @@ class Fits:
     X: np.ndarray
     """(6,) how much the command varied over the window (b times its weighted variance, scaled):
     what tells 'stuck at a value' from an offset."""
+    P: np.ndarray
+    """(4, 6) what the slope memory holds against each hypothesis where this window's command
+    did not move: ``(1 - g(X)) min(info, memory) (slope - s_h)^2`` with s_h the slope the
+    hypothesis predicts (normal and offset 0, loss of effectiveness a, stuck -1)."""
+    Xm: np.ndarray
+    """(6,) the command movement the stuck hypothesis may count on: X plus the remembered."""
+    lend: np.ndarray
+    """(6,) the information the slope memory lends this window, (1 - g(X)) min(info, memory)."""
+    slope: np.ndarray
+    """(6,) the remembered slope."""
+
+    def penalty(self, s) -> np.ndarray:
+        """(6,) what the slope memory holds against a hypothesis predicting slope(s) ``s``."""
+        return self.lend * (self.slope - s) ** 2
 
     @property
     def quality(self) -> np.ndarray:
@@ -116,19 +148,25 @@ class Fits:
 
 
 class FaultEstimator:
-    """The estimator; its state is the last ``window`` samples, newest first: a (window, 3, 6)
-    array of [present, u/s, r/s] per actuator (see the module docstring)."""
+    """The estimator; its state (:class:`EstimatorState`) is the last ``window`` samples, newest
+    first, and the slope memory (see the module docstring)."""
 
     def __init__(self, config: EstimatorConfig | None = None):
         self.config = config or EstimatorConfig()
         self.scale = self.config.scales()
         self.weights = (1.0 - self.config.smoothing) ** np.arange(self.config.window)
 
-    def initial_state(self) -> np.ndarray:
-        return np.zeros((self.config.window, 3, 6))
+    def initial_state(self) -> EstimatorState:
+        return EstimatorState(np.zeros((self.config.window, 3, 6)), np.zeros(6), np.zeros(6))
 
-    def update(self, window: np.ndarray, residual, u_cmd) -> np.ndarray:
-        """The window after one more sample (a new array)."""
+    def update(self, state: EstimatorState, residual, u_cmd) -> EstimatorState:
+        """The state after one more sample (new arrays): the sample enters the window, and the
+        slope memory moves towards the window's slope as far as its command moved, g(X)."""
+        window = self.push(state.window, residual, u_cmd)
+        return EstimatorState(window, *self.remember(state, window))
+
+    def push(self, window: np.ndarray, residual, u_cmd) -> np.ndarray:
+        """The window with one more sample (a new array)."""
         out = np.empty_like(window)
         out[1:] = window[:-1]
         out[0, 0] = 1.0
@@ -136,14 +174,31 @@ class FaultEstimator:
         out[0, 2] = np.asarray(residual, dtype=float) / self.scale
         return out
 
-    def sums(self, window: np.ndarray) -> np.ndarray:
+    def remember(self, state: EstimatorState, window: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The slope memory after ``window``: slope and info move towards the window's centred
+        slope C/X (clipped to [-1, 0]) and its command movement X by g(X) — a window whose command
+        did not move leaves the memory as it was."""
+        n, su, suu, sr, sur, _ = self.sums(window).T
+        b = self.config.smoothing
+        n_ = np.maximum(n, _TINY)
+        X = b * np.maximum(suu - su * su / n_, 0.0)
+        C = b * (sur - su * sr / n_)
+        moved = X > _TINY
+        aw = np.where(moved, np.clip(C / np.where(moved, X, 1.0), -1.0, 0.0), state.slope)
+        rho = self.distinct(X)
+        return state.slope + rho * (aw - state.slope), state.info + rho * (X - state.info)
+
+    def sums(self, state) -> np.ndarray:
         """(6, 6) weighted sums [n, Su, Suu, Sr, Sur, Srr] per actuator, weights f^j."""
+        window = state.window if isinstance(state, EstimatorState) else state
         w = self.weights[:, None] * window[:, 0]
         u, r = window[:, 1], window[:, 2]
         return np.stack([w.sum(0), (w * u).sum(0), (w * u * u).sum(0), (w * r).sum(0),
                          (w * u * r).sum(0), (w * r * r).sum(0)], axis=1)
 
-    def fits(self, sums: np.ndarray) -> Fits:
+    def fits(self, sums: np.ndarray, state: EstimatorState | None = None) -> Fits:
+        """The four hypotheses' fits on the window's sums, and what the slope memory of ``state``
+        (None: no memory) holds against each."""
         b = self.config.smoothing
         n, su, suu, sr, sur, srr = sums.T
         n_ = np.maximum(n, _TINY)
@@ -165,7 +220,14 @@ class FaultEstimator:
         E = b * np.maximum(np.stack([srr, e_l, e_o, e_h]), 0.0)
         D = b * np.maximum(np.stack([np.zeros(6), d_l, d_o, d_h]), 0.0)
         X = b * np.maximum(suu - su * su / n_, 0.0)
-        return Fits(E=E, D=D, a=a, delta=dl * self.scale, held=c * self.scale, X=X)
+        if state is None or self.config.memory == 0.0:
+            lend, slope = np.zeros(6), np.zeros(6)
+        else:
+            lend = (1.0 - self.distinct(X)) * np.minimum(state.info, self.config.memory)
+            slope = state.slope
+        P = lend * (slope - np.stack([np.zeros(6), a, np.zeros(6), -np.ones(6)])) ** 2
+        return Fits(E=E, D=D, a=a, delta=dl * self.scale, held=c * self.scale, X=X, P=P, Xm=X + lend,
+                    lend=lend, slope=slope)
 
     def distinct(self, D):
         """g(D): 0 where a hypothesis cannot be told from normal, towards 1 where it clearly can."""
@@ -177,8 +239,9 @@ class FaultEstimator:
         prior = np.array([1.0, cfg.prior, cfg.prior, cfg.stuck_prior])[:, None]
         g = self.distinct(fits.D) * fits.quality
         g[NORMAL] = 1.0
-        g[STUCK] *= self.distinct(fits.X)     # stuck: only where the command moved and w did not
-        e = fits.E - fits.E.min(axis=0)
+        g[STUCK] *= self.distinct(fits.Xm)    # stuck: only where the command moved and w did not
+        e = fits.E + fits.P
+        e = e - e.min(axis=0)
         deg = prior * g * np.exp(-0.5 * e)
         return deg / deg.max(axis=0)
 
@@ -186,9 +249,9 @@ class FaultEstimator:
         """(4, 6) how much of a fitted magnitude to believe: g(D) times the fit's quality."""
         return self.distinct(fits.D) * fits.quality
 
-    def estimate(self, window: np.ndarray, fits: Fits | None = None) -> FaultEstimate:
+    def estimate(self, state: EstimatorState, fits: Fits | None = None) -> FaultEstimate:
         """The per-actuator estimate (kind, sigma, Delta, stuck flag, confidence)."""
-        f = fits if fits is not None else self.fits(self.sums(window))
+        f = fits if fits is not None else self.fits(self.sums(state), state)
         deg = self.degrees(f)
         kind = np.argmax(deg, axis=0)
         conf = deg[kind, np.arange(6)] / deg.sum(axis=0)

@@ -24,10 +24,11 @@ def _g(d, d0):
 
 
 @njit(cache=True)
-def recognize(window, wts, scales, b, d0, p_fit, p_held, p_typ, qpow, held_min, typ_sigma, typ_delta, dhat, u_now,
+def recognize(window, slope_in, info_in, slope_out, info_out, wts, scales, b, d0, mem, p_fit, p_held, p_typ, qpow, held_min, typ_sigma, typ_delta, dhat, u_now,
               mode_hyp, theta, sig_out, dl_out, kind_out, est_sig, est_dl, conf_out, active):
     """Fill theta (8), the per-mode magnitudes sig_out, dl_out (8, 6) and the estimate (kind,
-    sigma, Delta, confidence per actuator) from the window (W, 3, 6) of [present, u/s, r/s].
+    sigma, Delta, confidence per actuator) from the window (W, 3, 6) of [present, u/s, r/s],
+    and the slope memory after it (slope_out, info_out) from the one before (slope_in, info_in).
 
     typ_sigma, typ_delta (2,): the typical LoE sigma and stuck offset (SI) of the steer and motor
     groups; mode_hyp (8, 2): each mode's steer and motor hypothesis (0 normal, 1 LoE, 2 stuck;
@@ -40,6 +41,10 @@ def recognize(window, wts, scales, b, d0, p_fit, p_held, p_typ, qpow, held_min, 
     dlt = np.empty(6)
     held = np.empty(6)
     X = np.empty(6)
+    Xm = np.empty(6)
+    lendA = np.empty(6)
+    slopeA = np.empty(6)
+    P = np.empty((4, 6))
     S = np.zeros((6, 6))
     for i in range(6):
         for j in range(W):
@@ -78,12 +83,28 @@ def recognize(window, wts, scales, b, d0, p_fit, p_held, p_typ, qpow, held_min, 
         dlt[i] = di * scales[i]
         held[i] = c * scales[i]
         X[i] = b * max(suu - su * su / n_, 0.0)
+        # the slope memory: towards the window's centred slope as far as its command moved
+        rho = _g(X[i], d0)
+        aw = slope_in[i]
+        if X[i] > TINY:
+            aw = min(max(b * (sur - su * sr / n_) / X[i], -1.0), 0.0)
+        slope_out[i] = slope_in[i] + rho * (aw - slope_in[i])
+        info_out[i] = info_in[i] + rho * (X[i] - info_in[i])
+        lend = (1.0 - rho) * min(info_out[i], mem)
+        sm = slope_out[i]
+        P[0, i] = lend * sm * sm
+        P[1, i] = lend * (sm - ai) * (sm - ai)
+        P[2, i] = lend * sm * sm
+        P[3, i] = lend * (sm + 1.0) * (sm + 1.0)
+        Xm[i] = X[i] + lend
+        lendA[i] = lend
+        slopeA[i] = sm
     # per-actuator degrees and how much of each fit to believe
     deg = np.empty((4, 6))
     shrink = np.empty((4, 6))
     prior = (1.0, p_fit, p_fit, p_held)
     for i in range(6):
-        emin = min(min(E[0, i], E[1, i]), min(E[2, i], E[3, i]))
+        emin = min(min(E[0, i] + P[0, i], E[1, i] + P[1, i]), min(E[2, i] + P[2, i], E[3, i] + P[3, i]))
         top = 0.0
         for h in range(4):
             q = 1.0 if h == 0 else D[h, i] / max(D[h, i] + E[h, i], TINY)
@@ -91,8 +112,8 @@ def recognize(window, wts, scales, b, d0, p_fit, p_held, p_typ, qpow, held_min, 
             shrink[h, i] = gd
             g = 1.0 if h == 0 else gd
             if h == 3:
-                g *= _g(X[i], d0)
-            deg[h, i] = prior[h] * g * math.exp(-0.5 * (E[h, i] - emin))
+                g *= _g(Xm[i], d0)
+            deg[h, i] = prior[h] * g * math.exp(-0.5 * (E[h, i] + P[h, i] - emin))
             top = max(top, deg[h, i])
         tot = 0.0
         best = 0
@@ -121,7 +142,7 @@ def recognize(window, wts, scales, b, d0, p_fit, p_held, p_typ, qpow, held_min, 
         i1 = 2 if gi == 0 else 6
         sig, dl = typ_sigma[gi], typ_delta[gi]
         am = sig - 1.0
-        e_n = e_tl = d_tl = e_ts = d_ts = e_fl = d_fl = e_fs = d_fs = 0.0
+        e_n = e_tl = d_tl = e_ts = d_ts = e_fl = d_fl = e_fs = d_fs = p_tl = p_ts = 0.0
         all_off = True
         gx = 1.0
         for i in range(i0, i1):
@@ -129,24 +150,26 @@ def recognize(window, wts, scales, b, d0, p_fit, p_held, p_typ, qpow, held_min, 
                 continue
             n, sr, sur, srr, suu = S[i, 0], S[i, 3], S[i, 4], S[i, 5], S[i, 2]
             dls = dl / scales[i]
-            e_n += E[0, i]
+            e_n += E[0, i] + P[0, i]
             e_tl += srr - 2.0 * am * sur + am * am * suu
+            p_tl += lendA[i] * (slopeA[i] - am) * (slopeA[i] - am)
             d_tl += am * am * suu
             e_ts += srr - 2.0 * dls * sr + dls * dls * n
+            p_ts += P[0, i]
             d_ts += dls * dls * n
-            e_fl += E[1, i]
+            e_fl += E[1, i] + P[1, i]
             d_fl += D[1, i]
-            if deg[2, i] >= deg[3, i]:
-                e_fs += E[2, i]
+            if deg[2, i] >= deg[3, i] or deg[0, i] >= deg[3, i]:
+                e_fs += E[2, i] + P[2, i]
                 d_fs += D[2, i]
             else:
-                e_fs += E[3, i]
+                e_fs += E[3, i] + P[3, i]
                 d_fs += D[3, i]
                 all_off = False
-                gx = min(gx, _g(X[i], d0))
-        e_tl *= b
+                gx = min(gx, _g(Xm[i], d0))
+        e_tl = b * e_tl + p_tl
         d_tl *= b
-        e_ts *= b
+        e_ts = b * e_ts + p_ts
         d_ts *= b
         p_fs = p_fit if all_off else p_held * gx
         e_min = min(min(min(e_n, e_tl), min(e_ts, e_fl)), e_fs)
@@ -163,7 +186,7 @@ def recognize(window, wts, scales, b, d0, p_fit, p_held, p_typ, qpow, held_min, 
             gsig[gi, 1, i] = sig if t_l >= f_l else 1.0 + shrink[1, i] * a[i]
             if t_s >= f_s:
                 gdl[gi, 2, i] = dhat[i]
-            elif deg[2, i] >= deg[3, i]:
+            elif deg[2, i] >= deg[3, i] or deg[0, i] >= deg[3, i]:
                 gdl[gi, 2, i] = shrink[2, i] * dlt[i]
             elif shrink[3, i] * _g(X[i], d0) >= held_min:
                 gsig[gi, 2, i] = 0.0

@@ -34,7 +34,7 @@ import numpy as np
 
 from mmftc._jit import use_compiled
 from mmftc.faults import MODES, FaultEstimate, MOTOR_LOE_SIGMA, MOTOR_STUCK_DELTA, STEER_LOE_SIGMA, STEER_STUCK_DELTA
-from mmftc.recognizer.estimator import LOE, NORMAL, OFFSET, STUCK, EstimatorConfig, FaultEstimator
+from mmftc.recognizer.estimator import LOE, NORMAL, OFFSET, STUCK, EstimatorConfig, EstimatorState, FaultEstimator
 from mmftc.recognizer.recognizer import Recognition, Residual, normalise, uniform_weights
 
 # hypothesis index per group: 0 normal, 1 loss of effectiveness, 2 stuck
@@ -209,7 +209,8 @@ class EstimatingRecognizer:
         self.compiled = use_compiled(compiled)
         """The compiled kernel (``fastestimate.py``) or this numpy reference (the same numbers)."""
         ec = self.estimator.config
-        self._k = (self.estimator.weights, self.estimator.scale, float(ec.smoothing), float(ec.distinct), float(ec.prior),
+        self._k = (self.estimator.weights, self.estimator.scale, float(ec.smoothing), float(ec.distinct), float(ec.memory),
+                   float(ec.prior),
                    float(ec.stuck_prior), float(self.config.fault_prior), float(self.config.quality_power),
                    float(self.config.held_min),
                    np.array([t[0] for t in _TYPICAL]), np.array([t[1] for t in _TYPICAL]))
@@ -227,7 +228,7 @@ class EstimatingRecognizer:
         est = replace(e, steer_scale=e.steer_scale * fs, torque_scale=e.torque_scale * ft)
         return EstimatingRecognizer(replace(self.config, estimator=est), self.compiled)
 
-    def initial_state(self) -> np.ndarray:
+    def initial_state(self) -> EstimatorState:
         return self.estimator.initial_state()
 
     def _groups(self, sums, fits, dhat, u_now):
@@ -251,18 +252,20 @@ class EstimatingRecognizer:
             pos = idx - i0                       # the group's present actuators, within the group
             dls = dl / sc[idx]
             am = sig - 1.0
-            e_n = float(fits.E[NORMAL, idx].sum())
-            e_tl = b * float(np.sum(srr[idx] - 2.0 * am * sur[idx] + am * am * suu[idx]))
+            EP = fits.E + fits.P             # the window's misfits and what the slope memory holds against them
+            e_n = float(EP[NORMAL, idx].sum())
+            e_tl = b * float(np.sum(srr[idx] - 2.0 * am * sur[idx] + am * am * suu[idx])) + float(fits.penalty(am)[idx].sum())
             d_tl = b * float(np.sum(am * am * suu[idx]))
-            e_ts = b * float(np.sum(srr[idx] - 2.0 * dls * sr[idx] + dls * dls * n[idx]))
+            e_ts = b * float(np.sum(srr[idx] - 2.0 * dls * sr[idx] + dls * dls * n[idx])) + float(fits.P[NORMAL, idx].sum())
             d_ts = b * float(np.sum(dls * dls * n[idx]))
-            e_fl = float(fits.E[LOE, idx].sum())
+            e_fl = float(EP[LOE, idx].sum())
             d_fl = float(fits.D[LOE, idx].sum())
             # fitted stuck: per actuator the likelier of an offset and stuck at a value
-            off = adeg[OFFSET, idx] >= adeg[STUCK, idx]
-            e_fs = float(np.where(off, fits.E[OFFSET, idx], fits.E[STUCK, idx]).sum())
+            # (an actuator whose likeliest reading is normal is not stuck: it must not bring the stuck prior)
+            off = (adeg[OFFSET, idx] >= adeg[STUCK, idx]) | (adeg[NORMAL, idx] >= adeg[STUCK, idx])
+            e_fs = float(np.where(off, EP[OFFSET, idx], EP[STUCK, idx]).sum())
             d_fs = float(np.where(off, fits.D[OFFSET, idx], fits.D[STUCK, idx]).sum())
-            p_fs = p_fit if off.all() else p_held * float(np.min(g(fits.X[idx][~off])))
+            p_fs = p_fit if off.all() else p_held * float(np.min(g(fits.Xm[idx][~off])))
             e_min = min(e_n, e_tl, e_ts, e_fl, e_fs)
             deg = lambda p, d, e: p * float(g(d)) * math.exp(-0.5 * (e - e_min))  # noqa: E731
             qp = self.config.quality_power
@@ -295,12 +298,12 @@ class EstimatingRecognizer:
     def recognize(self, state, obs, residual: Residual | None):
         if residual is None:
             return Recognition(lambdas=uniform_weights(), features=np.zeros(0), info={"residual": 0.0}), state
-        state = self.estimator.update(state, residual.delta_raw, residual.u_cmd)
         dhat = residual.delta_hat if residual.delta_hat is not None else np.zeros(6)
         if self.compiled:
-            return self._recognize_compiled(state, residual, dhat), state
+            return self._recognize_compiled(state, residual, dhat)
+        state = self.estimator.update(state, residual.delta_raw, residual.u_cmd)
         sums = self.estimator.sums(state)
-        fits = self.estimator.fits(sums)
+        fits = self.estimator.fits(sums, state)
         (ds, ms), (dm, mm) = self._groups(sums, fits, dhat, residual.u_cmd)
         theta = np.empty(len(MODES))
         sigma = np.empty((len(MODES), 6))
@@ -319,18 +322,21 @@ class EstimatingRecognizer:
                            info={"residual": 1.0}, magnitudes=(sigma, delta),
                            estimate=self.estimator.estimate(state, fits)), state
 
-    def _recognize_compiled(self, window, residual: Residual, dhat) -> Recognition:
+    def _recognize_compiled(self, state: EstimatorState, residual: Residual, dhat):
         from mmftc.recognizer import fastestimate
+        window = self.estimator.push(state.window, residual.delta_raw, residual.u_cmd)
+        slope, info = np.empty(6), np.empty(6)
         theta = np.empty(len(MODES))
         sigma = np.empty((len(MODES), 6))
         delta = np.empty((len(MODES), 6))
         kind = np.empty(6, dtype=np.int64)
         est_s, est_d, conf = np.empty(6), np.empty(6), np.empty(6)
-        fastestimate.recognize(window, *self._k, np.asarray(dhat, dtype=float),
+        fastestimate.recognize(window, state.slope, state.info, slope, info, *self._k, np.asarray(dhat, dtype=float),
                                np.asarray(residual.u_cmd, dtype=float), self._hyp, theta, sigma, delta, kind,
                                est_s, est_d, conf, self._active)
         kinds = tuple(kind.tolist())
         est = FaultEstimate(kind=kinds, sigma=tuple(est_s.tolist()), delta=tuple(est_d.tolist()),
                             stuck=tuple(k == STUCK for k in kinds), confidence=tuple(conf.tolist()))
-        return Recognition(lambdas=normalise(theta), features=np.concatenate([residual.delta_raw, residual.u_cmd]),
-                           info={"residual": 1.0}, magnitudes=(sigma, delta), estimate=est)
+        return (Recognition(lambdas=normalise(theta), features=np.concatenate([residual.delta_raw, residual.u_cmd]),
+                            info={"residual": 1.0}, magnitudes=(sigma, delta), estimate=est),
+                EstimatorState(window, slope, info))
