@@ -171,3 +171,60 @@ def test_sharpened_weights_keep_the_order_and_cut_the_unlikely():
     np.testing.assert_allclose(sharpen(lam, 2.0), np.array([0.64, 0.01, 0.01, 0.0]) / 0.66, rtol=1e-14)
     np.testing.assert_array_equal(sharpen(lam, 1.0), lam)
     assert np.argmax(sharpen(lam, 5.0)) == 0 and sharpen(lam, 5.0).sum() == pytest.approx(1.0)
+
+
+def test_the_step_carries_every_field_of_its_state_values():
+    """The step builds its new immutable values with their constructors, not ``dataclasses.replace``
+    (speed, docs/performance.md): whatever a part does not change must be carried over, field by
+    field.  Each part is given a value whose other fields are markers and must hand them on; a field
+    added to one of these classes must be added where the step builds it (the lists below)."""
+    import dataclasses
+
+    from mmftc.control.bank_controller import BankControllerState
+    from mmftc.control.disturbance import DisturbanceState
+    from mmftc.control.observer import ObserverState
+    from mmftc.recognizer.recognizer import Recognition
+    from mmftc.bench import _representative
+
+    # BankController._step, reference_path and _Recognising.recognise name these
+    assert [f.name for f in dataclasses.fields(BankControllerState)] == [
+        "observer", "recognizer", "weights", "steer_prev", "ref_prev", "disturbance", "u_last"]
+    # StuckFaultObserver.record, DisturbanceObserver.record
+    assert [f.name for f in dataclasses.fields(ObserverState)] == ["delta_hat", "delta_raw", "equations", "pending"]
+    assert [f.name for f in dataclasses.fields(DisturbanceState)] == ["d", "y", "pending", "waiting"]
+
+    sc, obs, ctrl = _representative(sample=80)
+    real = ctrl.state
+    marks = {f.name: object() for f in dataclasses.fields(BankControllerState)}
+
+    def marked(**keep):
+        return BankControllerState(**{**marks, **keep})
+
+    def carried(new, changed):
+        for f in dataclasses.fields(new):
+            if f.name not in changed:
+                assert getattr(new, f.name) is marks[f.name], f.name
+
+    new, _ = ctrl.reference_path(marked(ref_prev=real.ref_prev), obs)
+    carried(new, {"ref_prev"})
+    ost = ctrl.bank.observer.update(real.observer, obs.x)
+    new, rec = ctrl.recognise(marked(recognizer=real.recognizer, weights=real.weights, steer_prev=real.steer_prev),
+                              obs, ost)
+    carried(new, {"recognizer", "weights", "steer_prev"})
+    # the MMFTCS's recognition: its own weights as lambdas, every other field the recognizer's
+    given = Recognition(**{f.name: object() for f in dataclasses.fields(Recognition)}
+                        | {"lambdas": np.full(8, 0.125), "info": {"a": 1.0}})
+    _, out = ctrl.blend_weights(None, given)
+    for f in dataclasses.fields(Recognition):
+        if f.name not in ("lambdas", "info"):
+            assert getattr(out, f.name) is getattr(given, f.name), f.name
+    assert out.info == {"a": 1.0, "degrees": given.lambdas}
+    # the observers' records change only the pending sample
+    u = np.zeros(6)
+    o = ObserverState(**{f.name: object() for f in dataclasses.fields(ObserverState)})
+    r = ctrl.bank.observer.record(o, np.zeros(8), "model", u)
+    assert all(getattr(r, n) is getattr(o, n) for n in ("delta_hat", "delta_raw", "equations"))
+    d = DisturbanceState(**{f.name: object() for f in dataclasses.fields(DisturbanceState)})
+    r = ctrl.bank.disturbance.record(d, np.zeros(8), "model", u)
+    assert all(getattr(r, n) is getattr(d, n) for n in ("d", "y", "waiting"))
+    assert r.pending[1] == "model" and np.array_equal(r.pending[0], np.zeros(8))

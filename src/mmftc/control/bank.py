@@ -133,18 +133,25 @@ class ControllerBank:
                        slack_l=float(self.config.mpc.slack_linear))
         self._lin = kernels if self._compiled else None
         self._lin_p = kernels.pack(vehicle) if self._compiled else None
+        self._lin_flags = (bool(self.config.loads_from_imu), self.config.stiffness == "secant")
+        """``kernels.linearise``'s switches: loads from the IMU, secant stiffness."""
 
     # ------------------------------------------------------------------
+    def grid_speed(self, v: float) -> float:
+        """The speed of the Riccati schedule nearest v (``MPCConfig.speed_step``, at least one step)."""
+        step = self.config.mpc.speed_step
+        return max(round(v / step) * step, step)
+
     def design(self, mode: int, v: float, mu: float, sigma=None) -> LQRDesign:
         """The mode's LQR at grid speed nearest v (cached); ``sigma``: design for these
         effectivenesses instead of the mode's own (rounded to ``SIGMA_STEP`` for the cache)."""
-        step = self.config.mpc.speed_step
-        v_grid = max(round(v / step) * step, step)
+        v_grid = self.grid_speed(v)
         if sigma is None:
             key = (mode, v_grid, round(mu, 3))
             sig = self.controllers[mode].sigma
         else:
-            sig = tuple(max(round(float(s) / SIGMA_STEP) * SIGMA_STEP, self.config.mpc.min_sigma) for s in sigma)
+            lo = self.config.mpc.min_sigma
+            sig = tuple([max(round(float(s) / SIGMA_STEP) * SIGMA_STEP, lo) for s in sigma])
             key = (sig, v_grid, round(mu, 3))
         d = self._designs.get(key)
         if d is None:
@@ -181,8 +188,7 @@ class ControllerBank:
             Phi, Bxi, g = np.empty((8, 8)), np.empty((8, 6)), np.empty(8)
             xi0, xi_ref, steer = np.empty(8), np.empty(8), np.empty(2)
             self._lin.linearise(self._lin_p, x, float(obs.v), float(obs.ax), float(obs.ay), float(obs.mu),
-                                float(self.Ts), bool(self.config.loads_from_imu),
-                                self.config.stiffness == "secant", ref, Phi, Bxi, g, xi0, xi_ref, steer)
+                                float(self.Ts), *self._lin_flags, ref, Phi, Bxi, g, xi0, xi_ref, steer)
             if disturbance is not None:
                 d, y = disturbance
                 g += d + y - Phi @ y
@@ -232,8 +238,7 @@ class ControllerBank:
         cfg = self.config.mpc
         if not modes:
             return {}
-        v_key = (tuple(modes), max(round(ctx.v / cfg.speed_step) * cfg.speed_step, cfg.speed_step),
-                 round(ctx.mu, 3))
+        v_key = (tuple(modes), self.grid_speed(ctx.v), round(ctx.mu, 3))
         stack = self._fast_stack.get(v_key)
         if stack is None:
             SIG = np.array([self.controllers[n]._sig for n in modes])
@@ -246,18 +251,18 @@ class ControllerBank:
         else:
             sig_in = np.maximum(np.asarray(magnitudes[0], dtype=float), cfg.min_sigma)
             DH = np.ascontiguousarray(magnitudes[1], dtype=float)
-            other = np.flatnonzero(np.any(sig_in != SIG, axis=1))   # designs the stack does not hold
+            other = (sig_in != SIG).any(axis=1).nonzero()[0]   # designs the stack does not hold
             if other.size:
                 PP = PP.copy()
-                for i in other:
-                    PP[i] = self.design(modes[i], ctx.v, ctx.mu, sig_in[i]).P
+                for i in other.tolist():
+                    PP[i] = self.design(modes[i], ctx.v, ctx.mu, sig_in[i].tolist()).P
             SIG = sig_in
         if self._ric is not None:
             return self._solve_riccati(ctx, modes, SIG, DH, PP)
         ws = self._condensed(ctx, SIG, DH, PP)
         self._last_feas = ws.FEAS
         su = self._k["su"]
-        U = np.clip(ws.ZU[:, :6] * su, ws.LO, ws.HI)
+        U = (ws.ZU[:, :6] * su).clip(ws.LO, ws.HI)
         out = {}
         for i, n in enumerate(modes):
             if ws.FEAS[i]:
@@ -305,10 +310,10 @@ class ControllerBank:
         rws.unconstrained(ctx.model, ctx, k, self._Fd, soft, SIG, DH, PP, float(self.S[3, 1]))
         self._last_feas = rws.FEAS
         su = k["su"]
-        U = np.clip(rws.ZU[:, 0, :] * su, rws.LO, rws.HI)
+        U = (rws.ZU[:, 0, :] * su).clip(rws.LO, rws.HI)
         out = {}
-        for i, n in enumerate(modes):
-            if rws.FEAS[i]:
+        for i, (n, feasible) in enumerate(zip(modes, rws.FEAS.tolist())):
+            if feasible:
                 out[n] = MPCResult(u=U[i], status=STATUS_OK, slack=0.0, iterations=0)
                 continue
             status, iters = rws.active_set(i, k, soft, self._warm.get(n) if self.warm_start else None)
@@ -316,7 +321,7 @@ class ControllerBank:
                 if self.warm_start:
                     self._warm[n] = rws.active()
                 slack = float(rws.S.max()) if soft else 0.0
-                out[n] = MPCResult(u=np.clip(rws.U[0] * su, rws.LO[i], rws.HI[i]), status=STATUS_OK,
+                out[n] = MPCResult(u=(rws.U[0] * su).clip(rws.LO[i], rws.HI[i]), status=STATUS_OK,
                                    slack=max(slack, 0.0), iterations=iters)
             else:
                 ws = self._condensed(ctx, SIG[i:i + 1], DH[i:i + 1], PP[i:i + 1])

@@ -19,6 +19,7 @@ defaults those of :class:`MPCConfig`, :class:`ObserverConfig` and :class:`BankCo
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from itertools import chain
 from typing import Any
 
 import numpy as np
@@ -81,17 +82,17 @@ def bank_config(horizon=_MPC.horizon, Q=_MPC.Q, R=_MPC.R, F=_MPC.F, soft_constra
 _BANK_NAMES = frozenset(p.name for p in BANK_PARAMS) - {"preview"}
 
 
+_ESTIMATE_COLUMNS = tuple(f"est_{c}_{a}" for a in ACTUATORS for c in ("kind", "sigma", "delta", "stuck", "conf"))
+"""The record's columns of a fault estimate: per actuator, its kind, sigma, delta, stuck, confidence."""
+_DHAT_COLUMNS = tuple(f"dhat_{a}" for a in ACTUATORS)
+_DIST_COLUMNS = tuple(f"dist_{n}" for n in STATE_NAMES)
+
+
 def estimate_info(est: FaultEstimate) -> dict[str, float]:
     """The record's columns of a fault estimate, per actuator: est_kind_* (an index into
     ``faults.ESTIMATE_KINDS``), est_sigma_*, est_delta_*, est_stuck_*, est_conf_*."""
-    out = {}
-    for i, a in enumerate(ACTUATORS):
-        out[f"est_kind_{a}"] = float(est.kind[i])
-        out[f"est_sigma_{a}"] = float(est.sigma[i])
-        out[f"est_delta_{a}"] = float(est.delta[i])
-        out[f"est_stuck_{a}"] = float(est.stuck[i])
-        out[f"est_conf_{a}"] = float(est.confidence[i])
-    return out
+    per_actuator = zip(est.kind, est.sigma, est.delta, est.stuck, est.confidence)
+    return dict(zip(_ESTIMATE_COLUMNS, map(float, chain.from_iterable(per_actuator))))
 
 
 @dataclass(frozen=True)
@@ -136,6 +137,10 @@ class BankController(StatefulController):
             self.name = name
         self.bank = ControllerBank(vehicle, Ts, config if config is not None else bank_config(**bank_params), modes)
         self._lim = (np.asarray(vehicle.limits.u_max, dtype=float), np.asarray(vehicle.limits.rate_max[:2]) * Ts)
+        self._steer_lim = tuple((float(self._lim[0][i]), float(self._lim[1][i])) for i in (0, 1))
+        """Per steer (front, rear): its angle limit and its rate limit per sample, as floats."""
+        self._preview_steps = np.arange(1.0, self.bank.config.mpc.horizon + 1.0)[:, None]
+        """j = 1..rho as a column: the reference preview's steps (:meth:`reference_path`)."""
         self.reset()
 
     def initial_state(self) -> BankControllerState:
@@ -166,11 +171,13 @@ class BankController(StatefulController):
         make the model's steer stay there too), every entry to its magnitude limit."""
         u = np.asarray(u_prev, dtype=float)
         prev = u if state.steer_prev is None else state.steer_prev
-        lim = self._lim
-        out = np.minimum(np.maximum(u, -lim[0]), lim[0])
-        for i in (0, 1):     # the steer rate, then the angle (ActuatorLimits.saturate, in floats)
-            x = min(max(float(u[i]), float(prev[i]) - lim[1][i]), float(prev[i]) + lim[1][i])
-            out[i] = min(max(x, -lim[0][i]), lim[0][i])
+        umax = self._lim[0]
+        out = np.minimum(np.maximum(u, -umax), umax)
+        for i, (angle, step) in enumerate(self._steer_lim):
+            # the steer rate, then the angle (ActuatorLimits.saturate, in floats)
+            p = float(prev[i])
+            x = min(max(float(u[i]), p - step), p + step)
+            out[i] = min(max(x, -angle), angle)
         return out
 
     def reference_path(self, state: BankControllerState, obs: Observation):
@@ -188,8 +195,10 @@ class BankController(StatefulController):
         if self.preview == "yaw":
             d[0] = 0.0
             d[2:] = 0.0
-        j = np.arange(1.0, self.bank.config.mpc.horizon + 1.0)
-        return replace(state, ref_prev=r), r[None, :] + j[:, None] * d[None, :]
+        new = BankControllerState(observer=state.observer, recognizer=state.recognizer, weights=state.weights,
+                                  steer_prev=state.steer_prev, ref_prev=r, disturbance=state.disturbance,
+                                  u_last=state.u_last)
+        return new, r[None, :] + self._preview_steps * d[None, :]
 
     def recognise(self, state: BankControllerState, obs: Observation, ost: ObserverState | None):
         """Hook run after the observer update and before the QPs: the new state and the
@@ -244,15 +253,18 @@ class BankController(StatefulController):
             u, status, info, new_state = self._step(obs)
         except CONTROL_ERRORS:
             u = None
-        if u is None or not np.all(np.isfinite(u)):
+        if u is None or not np.isfinite(u).all():
             self.bank.reset()          # drop the solver workspaces the failed step touched (caches)
             return self.hold(obs)
-        self._state = replace(new_state, u_last=np.array(u, dtype=float))
+        self._state = new_state
         return Command(u=u, status=status, info=info)
 
     def _step(self, obs: Observation):
         """The step of the module docstring; returns the command, its status, the info and the new
-        state (set by :meth:`step` only when the command is finite)."""
+        state, its ``u_last`` the command (set by :meth:`step` only when the command is finite).
+
+        The hot path builds each new state with the constructor from the old one's fields, not
+        ``dataclasses.replace`` (the same value, without replace's introspection per call)."""
         state, path = self.reference_path(self._state, obs)
         ost = state.observer
         if ost is not None:
@@ -272,9 +284,12 @@ class BankController(StatefulController):
             info.update(estimate_info(est))
         if ost is not None:
             ost = self.bank.observer.record(ost, ctx.xi0, ctx.model, u)
-            info.update({f"dhat_{a}": float(d) for a, d in zip(ACTUATORS, dhat)})
+            info.update(zip(_DHAT_COLUMNS, np.asarray(dhat, dtype=float).tolist()))
         if dst is not None:
             dst = self.bank.disturbance.record(dst, ctx.xi0, ctx.model, u)
-            info.update({f"dist_{n}": float(v) for n, v in zip(STATE_NAMES, dst.d)})
+            info.update(zip(_DIST_COLUMNS, dst.d.tolist()))
             info.update({"dist_y_alpha_f": float(dst.y[2]), "dist_y_alpha_r": float(dst.y[3])})
-        return u, status, info, replace(state, observer=ost, disturbance=dst)
+        new = BankControllerState(observer=ost, recognizer=state.recognizer, weights=state.weights,
+                                  steer_prev=state.steer_prev, ref_prev=state.ref_prev, disturbance=dst,
+                                  u_last=np.array(u, dtype=float))
+        return u, status, info, new

@@ -82,7 +82,7 @@ class Observation:
                 lim = OBSERVATION_LIMITS[name]
                 try:
                     a = np.asarray(getattr(self, name), dtype=float)
-                    ok = a.shape == lim.shape and bool(np.all(np.abs(a) <= lim))   # NaN compares False
+                    ok = a.shape == lim.shape and bool((np.abs(a) <= lim).all())   # NaN compares False
                 except (TypeError, ValueError):
                     ok = False
                 if not ok:
@@ -104,7 +104,7 @@ class Observation:
                 lo, hi = OBSERVATION_LIMITS["noise_scale"]
                 try:
                     f = np.asarray(self.noise_scale, dtype=float)
-                    ok = f.shape == (2,) and bool(np.all((f >= lo) & (f <= hi)))
+                    ok = f.shape == (2,) and bool(((f >= lo) & (f <= hi)).all())
                 except (TypeError, ValueError):
                     ok = False
                 if not ok:

@@ -47,7 +47,7 @@ immutable, as the observer's.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -157,4 +157,5 @@ class DisturbanceObserver:
 
     def record(self, state: DisturbanceState, xi, model: StepModel, u) -> DisturbanceState:
         """Remember this sample (its xi, the corrected step model and the command sent)."""
-        return replace(state, pending=(np.asarray(xi, dtype=float).copy(), model, np.asarray(u, dtype=float).copy()))
+        return DisturbanceState(d=state.d, y=state.y, waiting=state.waiting,
+                                pending=(np.array(xi, dtype=float), model, np.array(u, dtype=float)))

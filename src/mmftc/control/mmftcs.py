@@ -18,16 +18,17 @@ The recognizer's memory and the filtered weights are part of the controller's st
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import numpy as np
 
-from mmftc.control.bank_controller import BANK_PARAMS, BankController
+from mmftc.control.bank_controller import BANK_PARAMS, BankController, BankControllerState
 from mmftc.control.registry import Param
 from mmftc.faults import MODES, NORMAL_MODE
 from mmftc.params import Vehicle
 from mmftc.recognizer import make_recognizer
-from mmftc.recognizer.recognizer import Recognizer, Residual
+from mmftc.recognizer.recognizer import Recognition, Recognizer, Residual
 from mmftc.recognizer.estimator import EstimatorConfig
 from mmftc.recognizer.features import ResidualFeatureConfig
 from mmftc.recognizer.recognizer import MAGNITUDES, WEIGHTINGS
@@ -110,8 +111,13 @@ def _recognizer(recognizer, params: dict, vehicle: Vehicle) -> Recognizer:
     return make_recognizer(recognizer, actuated=actuated, **{names[k]: v for k, v in given.items() if k in names})
 
 
+_LAMBDA_COLUMNS = tuple(f"lambda_{m}" for m in MODES)
+_FAULTY = np.array([i for i, m in enumerate(MODES) if m != NORMAL_MODE])
+"""The indices of the faulty modes in MODES."""
+
+
 def lambda_info(lam) -> dict:
-    return {f"lambda_{m}": float(v) for m, v in zip(MODES, lam)}
+    return dict(zip(_LAMBDA_COLUMNS, map(float, lam)))
 
 
 class _Recognising(BankController):
@@ -136,17 +142,28 @@ class _Recognising(BankController):
 
     def recognise(self, state, obs, ost):
         residual = None
+        steer_prev = state.steer_prev
         if ost is not None:
             u_prev = np.asarray(obs.u_prev, dtype=float)
             if getattr(self.recognizer, "reads_deliverable", False):
                 # the residual against what healthy actuators could have delivered of the command
                 u_ok = self.deliverable(state, u_prev)
                 residual = Residual(ost.delta_raw + u_prev - u_ok, u_ok, ost.delta_hat)
-                state = replace(state, steer_prev=u_ok[:2])
+                steer_prev = u_ok[:2]
             else:
                 residual = Residual(ost.delta_raw, u_prev, ost.delta_hat)
         rec, memory = self._recognizer_for(obs.noise_scale).recognize(state.recognizer, obs, residual)
-        return replace(state, recognizer=memory), rec
+        weights, rec = self.blend_weights(state.weights, rec)
+        # the new state from the old one's fields (the step's hot path: no dataclasses.replace)
+        new = BankControllerState(observer=state.observer, recognizer=memory, weights=weights,
+                                  steer_prev=steer_prev, ref_prev=state.ref_prev, disturbance=state.disturbance,
+                                  u_last=state.u_last)
+        return new, rec
+
+    def blend_weights(self, prev, rec):
+        """Hook: the filtered mode weights to keep in the state (``prev``: the last ones, None
+        before) and the recognition to blend with; default: none kept, the recognition as it is."""
+        return prev, rec
 
     def _recognizer_for(self, noise_scale):
         """The recognizer with its residual scales widened for the sensors' noise (cached per factor
@@ -165,7 +182,7 @@ class _Recognising(BankController):
         if rec is None:
             return 1.0
         lam = np.asarray(rec.info.get("degrees", rec.lambdas), dtype=float)
-        return 1.0 - float(np.delete(lam, MODES.index(NORMAL_MODE)).max())
+        return 1.0 - float(lam[_FAULTY].max())
 
     def believed_delivery(self, obs, rec, dhat):
         """The modes' (sigma, Delta) weighted by lambda: the recognizer's magnitudes, or the typical
@@ -189,7 +206,7 @@ def sharpen(lambdas, power: float) -> np.ndarray:
         return lam
     w = lam ** power
     total = float(w.sum())
-    return w / total if total > 0.0 and np.isfinite(total) else lam
+    return w / total if total > 0.0 and math.isfinite(total) else lam
 
 
 class MMFTCSController(_Recognising):
@@ -216,12 +233,15 @@ class MMFTCSController(_Recognising):
         self.weight_power = float(weight_power)
         super().__init__(vehicle, Ts, recognizer, **params)
 
-    def recognise(self, state, obs, ost):
-        state, rec = super().recognise(state, obs, ost)
-        raw, prev = sharpen(rec.lambdas, self.weight_power), state.weights
+    def blend_weights(self, prev, rec):
+        """The recognizer's degrees sharpened (``weight_power``) and filtered (``weight_filter``):
+        the new weights, and the recognition with them as its lambdas."""
+        raw = sharpen(rec.lambdas, self.weight_power)
         lam = raw if prev is None else (1.0 - self.weight_filter) * prev + self.weight_filter * raw
-        # the recognizer's own degrees stay in the recognition for the disturbance observer's gate
-        return replace(state, weights=lam), replace(rec, lambdas=lam, info={**rec.info, "degrees": rec.lambdas})
+        # the recognizer's own degrees stay in the recognition for the disturbance observer's gate;
+        # built from rec's fields with the constructor (the step's hot path: no dataclasses.replace)
+        return lam, Recognition(lambdas=lam, features=rec.features, info={**rec.info, "degrees": rec.lambdas},
+                                magnitudes=rec.magnitudes, estimate=rec.estimate)
 
     def select(self, obs, rec):
         return list(MODES)
@@ -231,12 +251,12 @@ class MMFTCSController(_Recognising):
         u = np.zeros(6)
         for m, w in zip(MODES, lam):
             u += w * results[m].u
-        umax = np.asarray(self.vehicle.limits.u_max)
-        u = np.clip(u, -umax, umax)
+        umax = self._lim[0]
+        u = u.clip(-umax, umax)
         status = max(r.status for r in results.values())
         info = lambda_info(lam)
-        info.update({"mode_used": float(MODES[int(np.argmax(lam))]),
-                     "slack": float(sum(w * results[m].slack for m, w in zip(MODES, lam)))})
+        info["mode_used"] = float(MODES[int(lam.argmax())])
+        info["slack"] = float(sum([w * results[m].slack for m, w in zip(MODES, lam.tolist())]))
         return u, status, info
 
 

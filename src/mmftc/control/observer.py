@@ -27,7 +27,7 @@ equations of the window, and the sample waiting for its next measurement.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -80,6 +80,10 @@ class StuckFaultObserver:
         self.S = np.asarray(S, dtype=float)
         """The steer map of the model's layout: an absent rear steer has a zero column, so no
         offset is read on it."""
+        self._sx = np.asarray(scaling.x_scale)
+        self._su = np.asarray(scaling.u_scale)
+        self._reg = self.config.regularisation * np.eye(6)
+        """The Tikhonov term of the normal equations (copied at each update, which adds to it)."""
 
     def initial_state(self) -> ObserverState:
         return ObserverState(delta_hat=np.zeros(6), delta_raw=np.zeros(6))
@@ -89,25 +93,23 @@ class StuckFaultObserver:
         if state.pending is None:
             return state
         cfg = self.config
-        sx = np.asarray(self.scaling.x_scale)
-        su = np.asarray(self.scaling.u_scale)
+        sx, su = self._sx, self._su
         xi, m, u_d = state.pending
         # y(k) = Phi xi + B_xi w + g + S w,  w = u_d + Delta
         Mw = m.B_xi + self.S
         resid = np.asarray(x, dtype=float) - (m.Phi @ xi + m.g + Mw @ u_d)
         eq = (Mw * su[None, :] / sx[:, None], resid / sx)
         eqs = (state.equations + (eq,))[-cfg.horizon:]
-        lhs = cfg.regularisation * np.eye(6)
+        lhs = self._reg.copy()
         rhs = np.zeros(6)
         for Ms, rs in eqs:
             lhs += cfg.S * Ms.T @ Ms
             rhs += cfg.S * Ms.T @ rs
-        raw = np.linalg.solve(lhs, rhs) * su
-        raw = np.clip(raw, -self.u_max, self.u_max)
+        raw = (np.linalg.solve(lhs, rhs) * su).clip(-self.u_max, self.u_max)
         new = state.delta_hat + cfg.filter_gain * (raw - state.delta_hat)
         return ObserverState(delta_hat=new, delta_raw=raw, equations=eqs, pending=None)
 
     def record(self, state: ObserverState, xi, model: StepModel, u_cmd) -> ObserverState:
         """Remember this sample (its xi, step model and the command sent) for the next update."""
-        return replace(state, pending=(np.asarray(xi, dtype=float).copy(), model,
-                                       np.asarray(u_cmd, dtype=float).copy()))
+        return ObserverState(delta_hat=state.delta_hat, delta_raw=state.delta_raw, equations=state.equations,
+                             pending=(np.array(xi, dtype=float), model, np.array(u_cmd, dtype=float)))
