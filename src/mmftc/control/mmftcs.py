@@ -52,6 +52,10 @@ ESTIMATE_PARAMS: tuple[Param, ...] = (
     Param("estimate_stuck_prior", _EST.stuck_prior, "fault estimate: prior of 'stuck at a value'",
           float, 0.0, 1.0, lo_open=True),
     Param("estimate_window", _EST.window, "fault estimate: samples the fits look back over", int, 2, 100),
+    Param("estimate_evidence", _EST.evidence, "fault estimate: samples' worth of evidence a window's misfits count as",
+          float, 0.0, 100.0, lo_open=True),
+    Param("estimate_change", _EST.change, "fault estimate: squared scaled residual no hypothesis explains that "
+          "restarts an actuator's window (0: never)", float, 0.0, 1e6),
     Param("estimate_memory", _EST.memory, "fault estimate: most information the slope memory lends a window whose "
           "command did not move (0: no memory)", float, 0.0, 1e6),
     Param("estimate_quality_power", _ESTG.quality_power,
@@ -89,7 +93,7 @@ _SETTINGS = {
     "estimating": {"residual_steer_scale": "steer_scale", "residual_torque_scale": "torque_scale",
                    "residual_smoothing": "smoothing", "fault_prior": "fault_prior",
                    "estimate_distinct": "distinct", "estimate_prior": "prior", "estimate_stuck_prior": "stuck_prior",
-                   "estimate_window": "window", "estimate_memory": "memory", "estimate_quality_power": "quality_power",
+                   "estimate_window": "window", "estimate_memory": "memory", "estimate_change": "change", "estimate_evidence": "evidence", "estimate_quality_power": "quality_power",
                    "estimate_held_min": "held_min"},
     "fuzzy": {"fuzzy_weighting": "weighting", "fuzzy_magnitudes": "magnitudes", "fuzzy_threshold": "threshold", "fuzzy_power": "power",
               "fuzzy_steer_scale": "steer_scale", "fuzzy_torque_scale": "torque_scale",

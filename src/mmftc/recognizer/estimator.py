@@ -71,12 +71,21 @@ class EstimatorConfig:
     window: int = 6
     """Samples the fits look back over (with weights f^j): after a change, the samples from
     before it are forgotten entirely within this many samples."""
+    evidence: float = 1.0
+    """How many samples' worth of evidence a window's misfits count as: the degrees are
+    exp(-evidence (E - E_min) / 2), E the smoothed squared residual (one sample's scale)."""
+    change: float = 9.0
+    """Squared scaled residual of the newest sample that no hypothesis fitted over the window
+    explains, above which the actuator's window restarts from that sample (a change: a fault that
+    starts, changes or ends); 0: never."""
     memory: float = 20.0
     """Most information the slope memory lends a window whose command did not move (scaled
     squared residual units, like the misfits); 0: no memory (each window judged alone)."""
 
     def __post_init__(self) -> None:
-        for n in ("steer_scale", "torque_scale", "distinct"):
+        if not (math.isfinite(self.change) and self.change >= 0):
+            raise ValueError(f"EstimatorConfig.change = {self.change!r} is not allowed: must be >= 0 (0: never)")
+        for n in ("steer_scale", "torque_scale", "distinct", "evidence"):
             v = getattr(self, n)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"EstimatorConfig.{n} = {v!r} is not allowed: must be > 0")
@@ -162,8 +171,27 @@ class FaultEstimator:
     def update(self, state: EstimatorState, residual, u_cmd) -> EstimatorState:
         """The state after one more sample (new arrays): the sample enters the window, and the
         slope memory moves towards the window's slope as far as its command moved, g(X)."""
-        window = self.push(state.window, residual, u_cmd)
+        window = self.restart(self.push(state.window, residual, u_cmd))
         return EstimatorState(window, *self.remember(state, window))
+
+    def restart(self, window: np.ndarray) -> np.ndarray:
+        """The window with the samples before the newest dropped (``present`` = 0) for every
+        actuator whose newest sample no hypothesis fitted over the window explains: its squared
+        residual against each hypothesis's prediction above ``change``.  The fits then see the new
+        behaviour alone, and a fault is read at once rather than once the window has forgotten
+        what came before it."""
+        if self.config.change == 0.0:
+            return window
+        n, su, suu, sr, sur, _ = self.sums(window).T
+        n_ = np.maximum(n, _TINY)
+        u0, r0 = window[0, 1], window[0, 2]
+        a = np.clip(np.where(suu > _TINY, sur / np.maximum(suu, _TINY), 0.0), -1.0, 0.0)
+        pred = np.stack([np.zeros(6), a * u0, sr / n_, (su + sr) / n_ - u0])
+        changed = np.min((r0 - pred) ** 2, axis=0) > self.config.change
+        if changed.any():
+            window = window.copy()
+            window[1:, 0, changed] = 0.0
+        return window
 
     def push(self, window: np.ndarray, residual, u_cmd) -> np.ndarray:
         """The window with one more sample (a new array)."""
@@ -242,7 +270,7 @@ class FaultEstimator:
         g[STUCK] *= self.distinct(fits.Xm)    # stuck: only where the command moved and w did not
         e = fits.E + fits.P
         e = e - e.min(axis=0)
-        deg = prior * g * np.exp(-0.5 * e)
+        deg = prior * g * np.exp(-0.5 * cfg.evidence * e)
         return deg / deg.max(axis=0)
 
     def shrink(self, fits: Fits) -> np.ndarray:

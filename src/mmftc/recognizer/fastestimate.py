@@ -24,7 +24,7 @@ def _g(d, d0):
 
 
 @njit(cache=True)
-def recognize(window, slope_in, info_in, slope_out, info_out, wts, scales, b, d0, mem, p_fit, p_held, p_typ, qpow, held_min, typ_sigma, typ_delta, dhat, u_now,
+def recognize(window, slope_in, info_in, slope_out, info_out, wts, scales, b, d0, mem, ev, chg, p_fit, p_held, p_typ, qpow, held_min, typ_sigma, typ_delta, dhat, u_now,
               mode_hyp, theta, sig_out, dl_out, kind_out, est_sig, est_dl, conf_out, active):
     """Fill theta (8), the per-mode magnitudes sig_out, dl_out (8, 6) and the estimate (kind,
     sigma, Delta, confidence per actuator) from the window (W, 3, 6) of [present, u/s, r/s],
@@ -57,6 +57,24 @@ def recognize(window, slope_in, info_in, slope_out, info_out, wts, scales, b, d0
             S[i, 3] += w * r
             S[i, 4] += w * u * r
             S[i, 5] += w * r * r
+        if chg > 0.0:     # a change: the newest sample explained by no hypothesis fitted over the window
+            n, su, suu, sr, sur = S[i, 0], S[i, 1], S[i, 2], S[i, 3], S[i, 4]
+            n_ = max(n, TINY)
+            u0 = window[0, 1, i]
+            r0 = window[0, 2, i]
+            a0 = sur / max(suu, TINY) if suu > TINY else 0.0
+            a0 = min(max(a0, -1.0), 0.0)
+            e0 = min(min(r0 * r0, (r0 - a0 * u0) ** 2), min((r0 - sr / n_) ** 2, (r0 - (su + sr) / n_ + u0) ** 2))
+            if e0 > chg:
+                for j in range(1, W):
+                    window[j, 0, i] = 0.0
+                w = wts[0] * window[0, 0, i]
+                S[i, 0] = w
+                S[i, 1] = w * u0
+                S[i, 2] = w * u0 * u0
+                S[i, 3] = w * r0
+                S[i, 4] = w * u0 * r0
+                S[i, 5] = w * r0 * r0
         n, su, suu, sr, sur, srr = S[i, 0], S[i, 1], S[i, 2], S[i, 3], S[i, 4], S[i, 5]
         n_ = max(n, TINY)
         ai = sur / max(suu, TINY) if suu > TINY else 0.0
@@ -113,7 +131,7 @@ def recognize(window, slope_in, info_in, slope_out, info_out, wts, scales, b, d0
             g = 1.0 if h == 0 else gd
             if h == 3:
                 g *= _g(Xm[i], d0)
-            deg[h, i] = prior[h] * g * math.exp(-0.5 * (E[h, i] + P[h, i] - emin))
+            deg[h, i] = prior[h] * g * math.exp(-0.5 * ev * (E[h, i] + P[h, i] - emin))
             top = max(top, deg[h, i])
         tot = 0.0
         best = 0
@@ -173,11 +191,11 @@ def recognize(window, slope_in, info_in, slope_out, info_out, wts, scales, b, d0
         d_ts *= b
         p_fs = p_fit if all_off else p_held * gx
         e_min = min(min(min(e_n, e_tl), min(e_ts, e_fl)), e_fs)
-        t_l = p_typ * _g(d_tl, d0) * math.exp(-0.5 * (e_tl - e_min))
-        f_l = p_fit * _g(d_fl, d0) * math.exp(-0.5 * (e_fl - e_min)) * (d_fl / max(d_fl + e_fl, TINY)) ** qpow
-        t_s = p_typ * _g(d_ts, d0) * math.exp(-0.5 * (e_ts - e_min))
-        f_s = p_fs * _g(d_fs, d0) * math.exp(-0.5 * (e_fs - e_min)) * (d_fs / max(d_fs + e_fs, TINY)) ** qpow
-        gdeg[gi, 0] = math.exp(-0.5 * (e_n - e_min))
+        t_l = p_typ * _g(d_tl, d0) * math.exp(-0.5 * ev * (e_tl - e_min))
+        f_l = p_fit * _g(d_fl, d0) * math.exp(-0.5 * ev * (e_fl - e_min)) * (d_fl / max(d_fl + e_fl, TINY)) ** qpow
+        t_s = p_typ * _g(d_ts, d0) * math.exp(-0.5 * ev * (e_ts - e_min))
+        f_s = p_fs * _g(d_fs, d0) * math.exp(-0.5 * ev * (e_fs - e_min)) * (d_fs / max(d_fs + e_fs, TINY)) ** qpow
+        gdeg[gi, 0] = math.exp(-0.5 * ev * (e_n - e_min))
         gdeg[gi, 1] = max(t_l, f_l)
         gdeg[gi, 2] = max(t_s, f_s)
         for i in range(i0, i1):

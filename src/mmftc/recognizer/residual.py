@@ -209,7 +209,8 @@ class EstimatingRecognizer:
         self.compiled = use_compiled(compiled)
         """The compiled kernel (``fastestimate.py``) or this numpy reference (the same numbers)."""
         ec = self.estimator.config
-        self._k = (self.estimator.weights, self.estimator.scale, float(ec.smoothing), float(ec.distinct), float(ec.memory),
+        self._k = (self.estimator.weights, self.estimator.scale, float(ec.smoothing), float(ec.distinct), float(ec.memory), float(ec.evidence),
+                   float(ec.change),
                    float(ec.prior),
                    float(ec.stuck_prior), float(self.config.fault_prior), float(self.config.quality_power),
                    float(self.config.held_min),
@@ -267,7 +268,8 @@ class EstimatingRecognizer:
             d_fs = float(np.where(off, fits.D[OFFSET, idx], fits.D[STUCK, idx]).sum())
             p_fs = p_fit if off.all() else p_held * float(np.min(g(fits.Xm[idx][~off])))
             e_min = min(e_n, e_tl, e_ts, e_fl, e_fs)
-            deg = lambda p, d, e: p * float(g(d)) * math.exp(-0.5 * (e - e_min))  # noqa: E731
+            ev = est.config.evidence
+            deg = lambda p, d, e: p * float(g(d)) * math.exp(-0.5 * ev * (e - e_min))  # noqa: E731
             qp = self.config.quality_power
             t_l, f_l = deg(p_typ, d_tl, e_tl), deg(p_fit, d_fl, e_fl) * _q(d_fl, e_fl) ** qp
             t_s, f_s = deg(p_typ, d_ts, e_ts), deg(p_fs, d_fs, e_fs) * _q(d_fs, e_fs) ** qp
@@ -291,7 +293,7 @@ class EstimatingRecognizer:
                 s_, d_ = np.ones(full), np.zeros(full)
                 s_[pos], d_[pos] = sd
                 return s_, d_
-            out.append(((math.exp(-0.5 * (e_n - e_min)), max(t_l, f_l), max(t_s, f_s)),
+            out.append(((math.exp(-0.5 * ev * (e_n - e_min)), max(t_l, f_l), max(t_s, f_s)),
                         (whole((np.ones(k), np.zeros(k))), whole(loe), whole(stuck))))
         return out
 
