@@ -71,6 +71,52 @@ def test_an_offset_is_read_as_an_offset_and_ends_when_it_ends():
     assert ests[59].faulty == ()                    # forgotten within 20 samples of its end
 
 
+def test_a_compensated_offset_stays_an_offset_once_the_command_stops_moving():
+    """A 0.5 deg offset on the front steer, read under the sine; then the controller compensates it
+    (the command holds -Delta, the steer delivers 0) for 2 s.  A window of a steady command cannot
+    tell the offset from a dead steer (sigma = 0): without the slope memory the estimate says
+    "loss of effectiveness, sigma 0" at confidence 0.5; with it, the offset it was."""
+    from mmftc.recognizer.estimator import EstimatorConfig
+    D = np.radians(0.5)
+    got = {}
+    for memory in (EstimatorConfig().memory, 0.0):
+        est = FaultEstimator(EstimatorConfig(memory=memory))
+        s = est.initial_state()
+        for k in range(80):
+            u = command(k)
+            if k >= 40:
+                u[0] = -D
+            w = u.copy()
+            w[0] += D
+            s = est.update(s, w - u, u)
+        got[memory] = est.estimate(s)
+    e = got[EstimatorConfig().memory]
+    assert ESTIMATE_KINDS[e.kind[0]] == "offset" and e.confidence[0] > 0.9
+    assert abs(e.delta[0] - D) < 0.01 * D and e.sigma[0] == 1.0
+    assert ESTIMATE_KINDS[got[0.0].kind[0]] != "offset" and got[0.0].confidence[0] < 0.6
+
+
+def test_a_change_restarts_the_window_and_is_read_at_once():
+    """sigma = 0.3 on one motor from sample 20 under the sine: with the window restarted at the
+    change, the estimate reads it exactly 3 samples (0.15 s) after the onset; without the restart
+    the mixed window reads an offset for 6 samples."""
+    from mmftc.recognizer.estimator import EstimatorConfig
+    first = {}
+    for change in (EstimatorConfig().change, 0.0):
+        est = FaultEstimator(EstimatorConfig(change=change))
+        s = est.initial_state()
+        for k in range(30):
+            u = command(k)
+            sig = np.ones(6)
+            if k >= 20:
+                sig[3] = 0.3
+            s = est.update(s, sig * u - u, u)
+            e = est.estimate(s)
+            if k >= 20 and ESTIMATE_KINDS[e.kind[3]] == "loss_of_effectiveness" and abs(e.sigma[3] - 0.3) < 0.003:
+                first.setdefault(change, k - 20)
+    assert first[EstimatorConfig().change] <= 3 and first[0.0] >= 5
+
+
 def test_no_fault_is_flagged_in_20_s_of_fault_free_driving():
     """Healthy actuators with residual noise of half the scale (the no-fault model mismatch)."""
     ests = run(lambda k, u: u, 400, noise=0.5)
