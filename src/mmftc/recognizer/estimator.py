@@ -74,7 +74,7 @@ class EstimatorConfig:
     evidence: float = 1.0
     """How many samples' worth of evidence a window's misfits count as: the degrees are
     exp(-evidence (E - E_min) / 2), E the smoothed squared residual (one sample's scale)."""
-    change: float = 9.0
+    change: float = 4.0
     """Squared scaled residual of the newest sample that no hypothesis fitted over the window
     explains, above which the actuator's window restarts from that sample (a change: a fault that
     starts, changes or ends); 0: never."""
