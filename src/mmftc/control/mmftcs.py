@@ -101,6 +101,8 @@ _SETTINGS = {
               "fuzzy_noise_gain": "noise_gain"},
 }
 _ALL_SETTINGS = {k for m in _SETTINGS.values() for k in m}
+_OWN_DEFAULTS = {"estimating": {"residual_steer_scale": _EST.steer_scale}}
+"""Where a recognizer's default differs from the shared parameter's (the residual recognizer's)."""
 
 
 def _recognizer(recognizer, params: dict, vehicle: Vehicle) -> Recognizer:
@@ -125,9 +127,12 @@ class _Recognising(BankController):
 
     @classmethod
     def params_for(cls, fixed) -> tuple[Param, ...]:
-        """A recognizer's settings only where it is the recognizer."""
-        own = _SETTINGS.get(fixed.get("recognizer", "estimating"), {})
-        return tuple(p for p in cls.PARAMS if p.name not in _ALL_SETTINGS or p.name in own)
+        """A recognizer's settings only where it is the recognizer (with its own defaults)."""
+        rec = fixed.get("recognizer", "estimating")
+        own = _SETTINGS.get(rec, {})
+        defaults = _OWN_DEFAULTS.get(rec, {})
+        return tuple(replace(p, default=defaults[p.name]) if p.name in defaults else p
+                     for p in cls.PARAMS if p.name not in _ALL_SETTINGS or p.name in own)
 
     def __init__(self, vehicle: Vehicle, Ts: float, recognizer: str | Recognizer = "estimating", **params):
         self.recognizer = _recognizer(recognizer, params, vehicle)

@@ -55,8 +55,11 @@ _TINY = 1e-12
 
 @dataclass(frozen=True)
 class EstimatorConfig:
-    steer_scale: float = math.radians(0.1)
-    """Residual that counts as one standard deviation for a steer actuator, rad."""
+    steer_scale: float = math.radians(0.05)
+    """Residual that counts as one standard deviation for a steer actuator, rad (half the
+    residual recognizer's 0.1 deg: with the restart at a change and the slope memory, the smaller
+    rear-steer faults are read without false readings at the fault onsets of Tests 1 and 2;
+    docs/estimation.md)."""
     torque_scale: float = 10.0
     """The same for a motor, N·m (the no-fault model mismatch is below 5 N·m)."""
     smoothing: float = 0.4
