@@ -23,12 +23,16 @@ OPTIONS = [
     ("estimated, stuck never designed as stuck", "mmftcs", {"estimate_held_min": 2.0}),
     ("estimated, every stuck reading designed as stuck", "mmftcs", {"estimate_held_min": 0.0}),
     ("estimated, window 12 samples", "mmftcs", {"estimate_window": 12}),
+    ("estimated, no slope memory", "mmftcs", {"estimate_memory": 0.0}),
+    ("estimated, no restart at a change", "mmftcs", {"estimate_change": 0.0}),
+    ("estimated, steer scale 0.1 deg (the residual recognizer's)", "mmftcs", {"residual_steer_scale": 0.0017453292519943296}),
+    ("estimated, evidence 2", "mmftcs", {"estimate_evidence": 2.0}),
     ("estimated (mmftcs, the default)", "mmftcs", {}),
     ("the true fault (fault-oracle)", "fault-oracle", {}),
     ("no fault tolerance (mpc)", "mpc", {}),
 ]
 
-OFF_NOMINAL = [   # (label, scenario, faults)
+OFF_NOMINAL = [   # (label, scenario, faults[, speed m/s])
     ("front steer stuck at onset (sine)", "sine-steer-20",
      [{"actuators": ["delta_f"], "kind": "stuck", "start": 1.0}]),
     ("front steer sigma 0.2 (step)", "step-steer-20",
@@ -39,6 +43,10 @@ OFF_NOMINAL = [   # (label, scenario, faults)
      [{"actuators": ["T_fr"], "kind": "stuck", "value": 298.0, "start": 2.0}]),
     ("T_rl sigma 0.3 (sine with dwell, mu 0.5)", "sine-with-dwell-80kmh",
      [{"actuators": ["T_rl"], "kind": "loss_of_effectiveness", "sigma": 0.3, "start": 0.5}]),
+    ("front steer offset +0.5 deg (lane change, 50 km/h)", "iso3888-2-40kmh",
+     [{"actuators": ["delta_f"], "kind": "offset", "delta": 0.008727, "start": 2.0}], 13.89),
+    ("rear steer sigma 0.2 (sine, 15 m/s)", "sine-steer-20",
+     [{"actuators": ["delta_r"], "kind": "loss_of_effectiveness", "sigma": 0.2, "start": 1.0}], 15.0),
 ]
 
 
@@ -53,8 +61,10 @@ def main() -> str:
 
     tests = {t: load_scenario(t) for t in ("test1", "test2")}
     cases = []
-    for label, name, faults in OFF_NOMINAL:
+    for label, name, faults, *speed in OFF_NOMINAL:
         d = tomllib.loads((shipped_dir() / f"{name}.toml").read_text())
+        if speed:
+            d["speed"] = {"initial": speed[0], "target": speed[0]}     # as a campaign sets it
         d.pop("faults", None)
         d.pop("modes", None)
         if "with-dwell" in name:
