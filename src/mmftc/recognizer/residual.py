@@ -154,9 +154,12 @@ class EstimatingConfig:
     window still mixes samples from before and after a change (quality well below 1), the fitted
     magnitudes are not believed and the typical ones (or normal) take the weight."""
 
-    held_min: float = 0.9
+    held_min: float = 0.0
     """An actuator estimated stuck at c is designed for as stuck (sigma = 0, Delta = c) where its
-    evidence g(D) q g(X) reaches this (clean, excited, not a transient); below, as an offset c - u."""
+    evidence g(D) q g(X) reaches this; below, as an offset c - u.  0 (the default): every stuck
+    reading is designed as stuck.  It was 0.9 before the estimator's restart at a change and its
+    slope memory: without them a sigma = 0 design, which stops moving the actuator, confirmed
+    itself in closed loop (docs/estimation.md measures both)."""
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.held_min) and self.held_min >= 0.0):
@@ -188,11 +191,12 @@ class EstimatingRecognizer:
     Besides lambda, the recognition carries ``magnitudes``: per typical mode the (sigma, Delta)
     of all six actuators that its LQR-MPC is to be designed for (Table 2's structure, this
     sample's magnitudes), and ``estimate``: the per-actuator :class:`FaultEstimate`.  An actuator
-    estimated stuck at c is compensated in the stuck modes as an offset ``c - u`` with sigma = 1
-    (the paper's form of "stuck"), not designed as sigma = 0: in closed loop, "stuck at c" and
-    "a controller that keeps delivering c" look alike, and a sigma = 0 design, which stops
-    moving the actuator, would confirm itself; designed as an offset, a wrong reading is
-    refuted by the next samples.  The estimate still reports the actuator stuck.
+    estimated stuck at c is designed in the stuck modes as stuck (sigma = 0, Delta = c) where
+    its stuck evidence reaches ``held_min`` (default 0: always), otherwise compensated as an
+    offset ``c - u`` with sigma = 1 (the paper's form of "stuck").  A sigma = 0 design stops
+    moving the actuator, and in closed loop "stuck at c" and "a controller that keeps delivering
+    c" then look alike; the estimator's slope memory keeps what the windows whose command moved
+    showed (docs/estimation.md), so the reading no longer confirms itself.
     """
 
     name = "estimating"
