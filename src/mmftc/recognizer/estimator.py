@@ -36,6 +36,13 @@ confidence (its share of the degrees), and the magnitudes: ``sigma_hat = 1 + g(D
 of effectiveness (a = sigma - 1 fitted, shrunk to nominal where it is not distinct),
 ``Delta_hat = g(D_O) Delta`` for an offset, ``(0, c)`` for stuck at c.  ``stuck`` is the flag
 "the delivered value no longer follows the command": the stuck hypothesis is the most likely.
+
+Two things carry what one window cannot tell (docs/estimation.md): an actuator's window restarts
+from its newest sample when no hypothesis fitted over the window explains it (``change``,
+:meth:`FaultEstimator.restart`), and a slope memory keeps dr/du of the windows whose command
+moved, which a window whose command stood still is held to (``memory``, :meth:`FaultEstimator.remember`,
+``Fits.P``): a compensated offset, whose command holds -Delta and whose actuator delivers 0, stays
+an offset rather than becoming a dead actuator.
 """
 
 from __future__ import annotations
