@@ -112,6 +112,15 @@ class EstimatorConfig:
         return np.array([self.steer_scale] * 2 + [self.torque_scale] * 4)
 
 
+def _fitted(sums: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The one parameter of each faulty hypothesis, least squares on the window's sums (scaled):
+    a = sigma - 1 (clipped to [-1, 0]), the offset Delta and the stuck value c."""
+    n, su, suu, sr, sur, _ = sums.T
+    n_ = np.maximum(n, _TINY)
+    a = np.clip(np.where(suu > _TINY, sur / np.maximum(suu, _TINY), 0.0), -1.0, 0.0)
+    return a, sr / n_, (su + sr) / n_
+
+
 class EstimatorState(NamedTuple):
     """The estimator's memory: the last ``window`` samples and the slope memory."""
 
@@ -192,11 +201,9 @@ class FaultEstimator:
         what came before it."""
         if self.config.change == 0.0:
             return window
-        n, su, suu, sr, sur, _ = self.sums(window).T
-        n_ = np.maximum(n, _TINY)
+        a, dl, c = _fitted(self.sums(window))
         u0, r0 = window[0, 1], window[0, 2]
-        a = np.clip(np.where(suu > _TINY, sur / np.maximum(suu, _TINY), 0.0), -1.0, 0.0)
-        pred = np.stack([np.zeros(6), a * u0, sr / n_, (su + sr) / n_ - u0])
+        pred = np.stack([np.zeros(6), a * u0, dl, c - u0])
         changed = np.min((r0 - pred) ** 2, axis=0) > self.config.change
         if changed.any():
             window = window.copy()
@@ -240,19 +247,16 @@ class FaultEstimator:
         b = self.config.smoothing
         n, su, suu, sr, sur, srr = sums.T
         n_ = np.maximum(n, _TINY)
+        a, dl, c = _fitted(sums)
         # loss of effectiveness: r = a u, a in [-1, 0]
-        a = np.where(suu > _TINY, sur / np.maximum(suu, _TINY), 0.0)
-        a = np.clip(a, -1.0, 0.0)
         e_l = srr - 2.0 * a * sur + a * a * suu
         d_l = a * a * suu
         # offset: r = Delta
-        dl = sr / n_
         e_o = srr - sr * sr / n_
         d_o = sr * sr / n_
         # stuck at c: w = u + r = c
         sw = su + sr
         sww = suu + 2.0 * sur + srr
-        c = sw / n_
         e_h = sww - sw * sw / n_
         d_h = n * c * c - 2.0 * c * su + suu
         E = b * np.maximum(np.stack([srr, e_l, e_o, e_h]), 0.0)
