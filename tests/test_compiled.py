@@ -252,6 +252,47 @@ def test_compiled_bank_equals_the_reference_at_horizon_2_soft_limits(active, met
         assert n_slack >= 40                       # the soft limits bound, in most modes and states
 
 
+@pytest.mark.parametrize("method", ["condensed", "riccati"])
+def test_compiled_bank_equals_the_reference_with_estimated_magnitudes_and_lost_steers(method):
+    """Magnitudes given per mode (the fault estimate's), some with a steer lost (sigma 0: its own
+    tracking weights, ``MPCConfig.weights``): the compiled bank gives the reference's commands,
+    and a lost steer's design differs from the paper's weights."""
+    veh = vehicle_preset()
+    cfg = MPCConfig(horizon=2)
+    ref = ControllerBank(veh, 0.05, BankConfig(mpc=cfg, compiled=False))
+    fast = ControllerBank(veh, 0.05, BankConfig(mpc=cfg, compiled=True, qp_method=method))
+    paper = ControllerBank(veh, 0.05, BankConfig(mpc=replace(cfg, stuck_steer_yaw=1.0), compiled=True,
+                                                 qp_method=method))
+    rng = np.random.default_rng(13)
+    scale = np.asarray(veh.limits.u_max)
+    modes = list(range(1, 9))
+    differs = solved = 0
+    for trial in range(12):
+        o = _obs(rng)
+        if trial % 3 == 0:
+            o = replace(o, x=o.x * 4.0, ref=o.ref * 3.0)
+        sig = rng.choice([0.0, 0.3, 1.0], size=(8, 6))
+        sig[0, :2] = (0.0, 1.0)             # a stuck front steer
+        sig[1, :2] = (1.0, 0.0)             # a stuck rear steer
+        sig[2, :2] = (1.0, 1.0)
+        dh = rng.normal(0, [0.01, 0.005, 150, 150, 150, 150], size=(8, 6)) * (sig == 0.0)
+        ctx = ref.prepare(o)
+        a = ref.solve(ctx, modes, None, (sig, dh))
+        b = fast.solve(ctx, modes, None, (sig, dh))
+        c = paper.solve(ctx, modes, None, (sig, dh))
+        for i, m in enumerate(modes):
+            if a[m].status != 0:        # random magnitudes can make a QP the solver gives up on
+                continue
+            solved += 1
+            assert b[m].status == 0
+            np.testing.assert_allclose(b[m].u / scale, a[m].u / scale, atol=1e-8)
+            lost = sig[i, :2].min() < cfg.stuck_steer_sigma
+            if not lost:
+                np.testing.assert_allclose(c[m].u / scale, b[m].u / scale, atol=1e-12)
+            differs += lost and np.abs((c[m].u - b[m].u) / scale).max() > 1e-4
+    assert solved >= 80 and differs >= 12
+
+
 # --- one switch ------------------------------------------------------------------------------
 def test_one_switch_selects_the_path_of_the_whole_stack():
     veh = vehicle_preset()

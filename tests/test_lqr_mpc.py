@@ -163,3 +163,53 @@ def test_config_validation():
         MPCConfig(F=0.0)
     with pytest.raises(ValueError, match="MPCConfig.Q"):
         MPCConfig(Q=(1.0, 2.0))
+
+
+def test_a_design_with_a_lost_steer_weighs_the_yaw_rate_more():
+    """MPCConfig.weights: the paper's Qy diagonal, but the yaw-rate entry times stuck_steer_yaw
+    where a steer the car has delivers less than stuck_steer_sigma; a front-steer-only car has
+    no rear steer to lose; the Riccati design follows the weights."""
+    cfg = MPCConfig()
+    base = np.diag(cfg.Qy)
+    np.testing.assert_array_equal(cfg.weights(np.ones(6)), base)
+    for n, m in TYPICAL_MODES.items():      # Table 2's modes keep the paper's weights
+        np.testing.assert_array_equal(cfg.weights(np.array(m.fault().sigma)), base)
+    for sig in ([0.0, 1, 1, 1, 1, 1], [1, 0.05, 1, 1, 1, 1], [0.0, 0.0, 0.3, 1, 1, 1]):
+        w = cfg.weights(np.array(sig, dtype=float))
+        assert w[1] == pytest.approx(cfg.stuck_steer_yaw * base[1])
+        np.testing.assert_array_equal(np.delete(w, 1), np.delete(base, 1))
+    np.testing.assert_array_equal(cfg.weights(np.array([1, 0.0, 1, 1, 1, 1.0]), rear_steer=False), base)
+    SIG = np.array([[0.0, 1, 1, 1, 1, 1], [1, 1, 1, 1, 1, 1], [1, 0.0, 1, 1, 1, 1]])
+    W = cfg.weights_all(SIG)
+    for i in range(3):
+        np.testing.assert_array_equal(W[i], cfg.weights(SIG[i]))
+    np.testing.assert_array_equal(cfg.weights_all(SIG, rear_steer=False)[2], base)
+    np.testing.assert_array_equal(replace(cfg, stuck_steer_yaw=1.0).weights(np.zeros(6)), base)
+    with pytest.raises(ValueError, match="stuck_steer_yaw"):
+        MPCConfig(stuck_steer_yaw=0.5)
+    with pytest.raises(ValueError, match="stuck_steer_sigma"):
+        MPCConfig(stuck_steer_sigma=1.5)
+
+
+def test_a_dead_front_steer_costs_less_yaw_rate_with_the_lost_steer_design():
+    """The front steer dead from 1 s in the step steer at 15 m/s (the rear steer and the wheel
+    torques must do its work): with the default stuck_steer_yaw (5) the fault-oracle's yaw-rate
+    RMS above its own fault-free run is less than half of what the paper's weights give."""
+    import mmftc
+    from mmftc.sim.scenario import parse_scenario, read_toml, shipped_dir
+
+    d = read_toml(shipped_dir() / "step-steer-20.toml")
+    d.update(duration=4.0, speed={"initial": 15.0, "target": 15.0})
+    clean = parse_scenario(d)
+    d["faults"] = [{"actuators": ["delta_f"], "kind": "loss_of_effectiveness", "sigma": 0.0, "start": 1.0}]
+    faulty = parse_scenario(d)
+    cost = {}
+    for yaw in (1.0, None):
+        rms = []
+        for sc in (faulty, clean):
+            kw = {} if yaw is None else {"stuck_steer_yaw": yaw}
+            tr = mmftc.simulate(sc, mmftc.make_controller("fault-oracle", sc.vehicle, sc.Ts, **kw))
+            rms.append(float(np.sqrt(np.mean((tr["gamma"] - tr["gamma_r"]) ** 2))))
+        cost[yaw] = rms[0] - rms[1]
+    assert cost[1.0] > 0.01
+    assert cost[None] < 0.5 * cost[1.0]

@@ -61,6 +61,14 @@ def test_parameters_reach_the_controller(test1):
     assert c.bank.config.mpc.horizon == 5 and c.bank.config.observer.filter_gain == 0.3
     p = make_controller("passive", test1.vehicle, test1.Ts, speed_gain=2.0)
     assert p.speed_gain == 2.0
+    # a recognizer's own default: the estimating MMFTCS hands over faster than the others
+    defaults = {n: {q.name: q.default for q in controller_params(n)} for n in ("mmftcs", "mmftcs-typical",
+                                                                               "mmftcs-fuzzy")}
+    assert defaults["mmftcs"]["weight_filter"] == 0.8
+    assert defaults["mmftcs-typical"]["weight_filter"] == defaults["mmftcs-fuzzy"]["weight_filter"] == 0.6
+    for n in defaults:
+        assert make_controller(n, test1.vehicle, test1.Ts).weight_filter == defaults[n]["weight_filter"]
+        assert defaults[n]["stuck_steer_yaw"] == 5.0
     # the defaults are the config dataclasses' own
     d = resolve_params("mpc", {})
     assert d["horizon"] == 2 and d["Q"] == 1e4 and d["F"] == 10.0 and d["stiffness"] == "secant"
@@ -168,7 +176,7 @@ def test_run_with_set_and_controllers_params(tmp_path, capsys):
     assert not (tmp_path / "x").exists()
     assert main(["controllers", "--params", "mmftcs"]) == 0
     text = capsys.readouterr().out
-    assert re.search(r"weight_filter +default 0.6; a finite number > 0 and <= 1", text) and "fixed: recognizer = 'estimating'" in text
+    assert re.search(r"weight_filter +default 0.8; a finite number > 0 and <= 1", text) and "fixed: recognizer = 'estimating'" in text
     assert main(["controllers", "--params", "nope"]) == 2
 
 

@@ -128,7 +128,8 @@ def test_recursion_holds_the_dare_solution_and_gives_the_lqr_law(free_vehicle, m
         xi = V @ (V.T @ (rng.normal(size=8) * 0.01)) * sx
         ctx = StepContext(model=m, mp=mp, xi0=xi, xi_ref=np.zeros(8), ref=np.zeros((horizon, 8)),
                           steer_now=np.zeros(2), v=v, mu=1.0)
-        ws.unconstrained(m, ctx, k, np.diag(F).copy(), False, sigma[None, :].copy(), np.zeros((1, 6)), P[None])
+        ws.unconstrained(m, ctx, k, np.diag(F).copy(), False, sigma[None, :].copy(), np.zeros((1, 6)), P[None],
+                         np.diag(Qy)[None, :].copy())
         assert ws.FEAS[0]
         for j in range(horizon + 1):
             np.testing.assert_allclose(V.T @ ws.Pst[0, j] @ V, Pr, rtol=1e-9, atol=1e-9 * np.abs(Pr).max())

@@ -157,7 +157,7 @@ class ControllerBank:
         if d is None:
             mp = self.static_params(mu)
             m = step_model(np.zeros(8), v_grid, mp, self.Ts, self._compiled)
-            d = design_lqr(m, sig, self.scaling, mp, self.config.mpc)
+            d = design_lqr(m, sig, self.scaling, mp, self.config.mpc, self.vehicle.limits.rear_steer)
             self._designs[key] = d
         return d
 
@@ -244,8 +244,9 @@ class ControllerBank:
             SIG = np.array([self.controllers[n]._sig for n in modes])
             MASK = np.array([self.controllers[n]._mask for n in modes], dtype=bool)
             PP = np.array([self.design(n, ctx.v, ctx.mu).P for n in modes])
-            stack = self._fast_stack[v_key] = (SIG, MASK, PP)
-        SIG, MASK, PP = stack
+            QW = cfg.weights_all(SIG, self.vehicle.limits.rear_steer)
+            stack = self._fast_stack[v_key] = (SIG, MASK, PP, QW)
+        SIG, MASK, PP, QW = stack
         if magnitudes is None:
             DH = np.where(MASK, np.asarray(delta_hat, dtype=float)[None, :], 0.0)
         else:
@@ -257,9 +258,12 @@ class ControllerBank:
                 for i in other.tolist():
                     PP[i] = self.design(modes[i], ctx.v, ctx.mu, sig_in[i].tolist()).P
             SIG = sig_in
+            steer = SIG[:, :2] if self.vehicle.limits.rear_steer else SIG[:, :1]
+            if steer.min() < cfg.stuck_steer_sigma:     # a design for a lost steer: its own weights
+                QW = cfg.weights_all(SIG, self.vehicle.limits.rear_steer)
         if self._ric is not None:
-            return self._solve_riccati(ctx, modes, SIG, DH, PP)
-        ws = self._condensed(ctx, SIG, DH, PP)
+            return self._solve_riccati(ctx, modes, SIG, DH, PP, QW)
+        ws = self._condensed(ctx, SIG, DH, PP, QW)
         self._last_feas = ws.FEAS
         su = self._k["su"]
         U = (ws.ZU[:, :6] * su).clip(ws.LO, ws.HI)
@@ -271,8 +275,9 @@ class ControllerBank:
                 out[n] = self._daqp(ws, i, n)
         return out
 
-    def _condensed(self, ctx: StepContext, SIG, DH, PP):
-        """Every given mode's condensed QP and its unconstrained optimum, in one compiled call."""
+    def _condensed(self, ctx: StepContext, SIG, DH, PP, QW):
+        """Every given mode's condensed QP and its unconstrained optimum, in one compiled call
+        (``QW`` (M, 8): each mode's tracking weights, ``MPCConfig.weights``)."""
         cfg = self.config.mpc
         ws = self._fast_ws.get(len(SIG))
         if ws is None:
@@ -281,7 +286,7 @@ class ControllerBank:
         m = ctx.model
         self._fast.predict_into(m.Phi, m.B_xi, m.g, ctx.xi0, ws.Ew, ws.e0, ws.Tw, ws.t0, float(self.S[3, 1]))
         self._fast.assemble_all(ws.Ew, ws.e0, ws.Tw, ws.t0, ctx.ref, ctx.xi_ref, ctx.steer_now,
-                                k["sx"], k["su"], k["q"], self._Fd,
+                                k["sx"], k["su"], QW, self._Fd,
                                 k["umax"], k["step"], k["lims6"], k["slack_q"], k["slack_l"], SIG, DH, PP,
                                 ws.H, ws.F, ws.A, ws.BHI, ws.BLO, ws.ZU, ws.LO, ws.HI, ws.FEAS, ws.L, ws.y)
         return ws
@@ -297,7 +302,7 @@ class ControllerBank:
         return MPCResult(u=np.clip(z[:6] * su, ws.LO[i], ws.HI[i]), status=status,
                          slack=max(slack, 0.0), iterations=iters)
 
-    def _solve_riccati(self, ctx: StepContext, modes: list[int], SIG, DH, PP) -> dict[int, MPCResult]:
+    def _solve_riccati(self, ctx: StepContext, modes: list[int], SIG, DH, PP, QW) -> dict[int, MPCResult]:
         """Every mode's unconstrained optimum by the Riccati recursion in one compiled call; where it
         violates a constraint, the dual active-set method on the same factors; where that does not
         finish (it reports why), the condensed QP and DAQP."""
@@ -307,7 +312,7 @@ class ControllerBank:
             rws = self._ric_ws[len(modes)] = self._ric.RiccatiWorkspace(len(modes), cfg.horizon)
         k = self._k
         soft = bool(cfg.soft_constraints)
-        rws.unconstrained(ctx.model, ctx, k, self._Fd, soft, SIG, DH, PP, float(self.S[3, 1]))
+        rws.unconstrained(ctx.model, ctx, k, self._Fd, soft, SIG, DH, PP, QW, float(self.S[3, 1]))
         self._last_feas = rws.FEAS
         su = k["su"]
         U = (rws.ZU[:, 0, :] * su).clip(rws.LO, rws.HI)
@@ -324,7 +329,7 @@ class ControllerBank:
                 out[n] = MPCResult(u=(rws.U[0] * su).clip(rws.LO[i], rws.HI[i]), status=STATUS_OK,
                                    slack=max(slack, 0.0), iterations=iters)
             else:
-                ws = self._condensed(ctx, SIG[i:i + 1], DH[i:i + 1], PP[i:i + 1])
+                ws = self._condensed(ctx, SIG[i:i + 1], DH[i:i + 1], PP[i:i + 1], QW[i:i + 1])
                 out[n] = self._daqp(ws, 0, n)
         return out
 

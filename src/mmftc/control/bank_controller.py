@@ -41,6 +41,8 @@ BANK_PARAMS: tuple[Param, ...] = (
     Param("Q", float(_MPC.Q), "state tracking weight (scaled states, times I8)", float, 0.0),
     Param("R", float(_MPC.R), "output tracking weight (scaled outputs, times I8)", float, 0.0),
     Param("F", float(_MPC.F), "input weight (scaled inputs, times I6)", float, 0.0, lo_open=True),
+    Param("stuck_steer_yaw", _MPC.stuck_steer_yaw, "factor on the yaw-rate tracking weight of a design in which a "
+          "steer is lost (effectiveness below 0.1: stuck or dead); 1: the paper's weights everywhere", float, 1.0, 1e6),
     Param("soft_constraints", _MPC.soft_constraints, "keep predicted |kappa|, |alpha| in the stable ranges (soft)", bool),
     Param("slack_quadratic", _MPC.slack_quadratic, "quadratic weight of the soft-limit slack", float, 0.0, lo_open=True),
     Param("slack_linear", _MPC.slack_linear, "linear weight of the soft-limit slack", float, 0.0, lo_open=True),
@@ -65,13 +67,14 @@ BANK_PARAMS: tuple[Param, ...] = (
 )
 
 
-def bank_config(horizon=_MPC.horizon, Q=_MPC.Q, R=_MPC.R, F=_MPC.F, soft_constraints=_MPC.soft_constraints,
+def bank_config(horizon=_MPC.horizon, Q=_MPC.Q, R=_MPC.R, F=_MPC.F, stuck_steer_yaw=_MPC.stuck_steer_yaw,
+                soft_constraints=_MPC.soft_constraints,
                 slack_quadratic=_MPC.slack_quadratic, slack_linear=_MPC.slack_linear, speed_step=_MPC.speed_step,
                 observer_horizon=_OBS.horizon, observer_filter_gain=_OBS.filter_gain, observer_S=_OBS.S,
                 loads_from_imu=_BANK.loads_from_imu, stiffness=_BANK.stiffness, qp_method=_BANK.qp_method,
                 offset_free=_DIST.enabled, disturbance_gain=_DIST.gain) -> BankConfig:
     """The :class:`BankConfig` of the bank parameters (:data:`BANK_PARAMS`)."""
-    mpc = replace(_MPC, horizon=horizon, Q=Q, R=R, F=F, soft_constraints=soft_constraints,
+    mpc = replace(_MPC, horizon=horizon, Q=Q, R=R, F=F, stuck_steer_yaw=stuck_steer_yaw, soft_constraints=soft_constraints,
                   slack_quadratic=slack_quadratic, slack_linear=slack_linear, speed_step=speed_step)
     obs = replace(_OBS, horizon=observer_horizon, filter_gain=observer_filter_gain, S=observer_S)
     dist = replace(_DIST, enabled=offset_free, gain=disturbance_gain)

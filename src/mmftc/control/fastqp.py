@@ -55,14 +55,15 @@ def _cholesky_solve(Hm, b, n, L, y):
 
 @njit(cache=True)
 def assemble_all(Ew, e0, Tw, t0, REF, xi_ref, steer_now,
-                 sx, su, q, Fd, umax, step, lims, slack_q, slack_l,
+                 sx, su, QW, Fd, umax, step, lims, slack_q, slack_l,
                  SIG, DH, PP,
                  H, F, A, BHI, BLO, ZU, LO, HI, FEAS, L, y):
     """Fill the QP data of every mode (see the module docstring); shapes:
 
     Ew (rho, 8, n_u), e0 (rho, 8), Tw (8, n_u), t0 (8): the shared prediction (unscaled);
     REF (rho, 8): the reference R_r at k+1..k+rho; xi_ref (8): the terminal one in xi coordinates;
-    SIG, DH (M, 6), PP (M, 8, 8): each mode's sigma, offsets Delta_u and terminal weight;
+    SIG, DH (M, 6), PP (M, 8, 8), QW (M, 8): each mode's sigma, offsets Delta_u, terminal weight and
+    tracking weights (the diagonal of Qy, ``MPCConfig.weights``);
     out: H (M, n, n), F (M, n), A (M, m, n), BHI, BLO (M, n + m), ZU (M, n_u) the unconstrained
     scaled inputs, LO, HI (M, 6) the first step's command bounds, FEAS (M) the feasibility of ZU.
     n = n_u + n_slack, m = 2 (rho - 1) + 2 * 6 rho (soft rows) or 2 (rho - 1) without slack.
@@ -117,7 +118,7 @@ def assemble_all(Ew, e0, Tw, t0, REF, xi_ref, steer_now,
                 s = 0.0
                 for j in range(rho):
                     for i in range(8):
-                        s += Eu[j, i, r] * q[i] * Eu[j, i, cc]
+                        s += Eu[j, i, r] * QW[mo, i] * Eu[j, i, cc]
                 for i in range(8):
                     s += Tu[i, r] * PT[i, cc]
                 if r == cc:
@@ -127,7 +128,7 @@ def assemble_all(Ew, e0, Tw, t0, REF, xi_ref, steer_now,
             s = 0.0
             for j in range(rho):
                 for i in range(8):
-                    s += Eu[j, i, r] * q[i] * c[j, i]
+                    s += Eu[j, i, r] * QW[mo, i] * c[j, i]
             for i in range(8):
                 s += PT[i, r] * tc[i]
             F[mo, r] = 2.0 * s

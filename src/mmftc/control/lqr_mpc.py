@@ -88,6 +88,16 @@ class MPCConfig:
     """Keep predicted |kappa| and |alpha| inside the stable ranges (soft)."""
     speed_step: float = 0.5
     """Speed grid of the Riccati schedule, m/s: terminal costs are solved once per mode and grid speed."""
+    stuck_steer_yaw: float = 5.0
+    """Factor on the yaw-rate entry of the tracking weights (Q and R) of a design in which a steer
+    the car has delivers less than ``stuck_steer_sigma`` of its command (stuck at a value, or
+    dead): with one steer lost, following the reference slip angles of that axle and the
+    sideslip with equal weight costs the yaw rate the driver asked for, and the rear steer and
+    the wheel torques can give most of it back at more sideslip (docs/estimation.md, "A design
+    for a lost steer").  1: the paper's weights for every design.  Table 2's typical modes keep
+    theirs (none has a steer below 0.5)."""
+    stuck_steer_sigma: float = 0.1
+    """Effectiveness of a steer below which a design counts it as lost (``stuck_steer_yaw``)."""
     min_sigma: float = 1e-6
     """Smallest sigma used in a design (a zero-effectiveness actuator is designed as nearly zero).
     Small enough that the QP gains nothing from commanding a dead actuator: at 1e-3, with the input
@@ -103,6 +113,11 @@ class MPCConfig:
         f = _diag(self.F, 6, "F")
         if np.any(f <= 0):
             raise ValueError(f"MPCConfig.F = {self.F!r} is not allowed: must be > 0")
+        if not (math.isfinite(self.stuck_steer_yaw) and self.stuck_steer_yaw >= 1.0):
+            raise ValueError(f"MPCConfig.stuck_steer_yaw = {self.stuck_steer_yaw!r} is not allowed: must be >= 1 "
+                             "(1: the paper's weights for every design)")
+        if not (0.0 <= self.stuck_steer_sigma <= 1.0):
+            raise ValueError(f"MPCConfig.stuck_steer_sigma = {self.stuck_steer_sigma!r} is not allowed: must be in [0, 1]")
         for n in ("slack_quadratic", "slack_linear", "speed_step", "min_sigma"):
             v = getattr(self, n)
             if not (math.isfinite(v) and v > 0):
@@ -112,6 +127,24 @@ class MPCConfig:
     def Qy(self) -> np.ndarray:
         """The state weight of the tracking cost, Q + C'RC with C = I."""
         return np.diag(_diag(self.Q, 8, "Q") + _diag(self.R, 8, "R"))
+
+    def weights(self, sigma, rear_steer: bool = True) -> np.ndarray:
+        """(8,) the diagonal of the tracking weight ``Qy`` of a design for the effectivenesses
+        ``sigma`` (6): the yaw-rate entry times ``stuck_steer_yaw`` where a steer the car has
+        (the rear one only if ``rear_steer``) is below ``stuck_steer_sigma``."""
+        q = np.diag(self.Qy).copy()
+        lost = sigma[0] < self.stuck_steer_sigma or (rear_steer and sigma[1] < self.stuck_steer_sigma)
+        if lost:
+            q[1] *= self.stuck_steer_yaw
+        return q
+
+    def weights_all(self, SIG: np.ndarray, rear_steer: bool = True) -> np.ndarray:
+        """(M, 8) :meth:`weights` for each row of ``SIG`` (M, 6)."""
+        W = np.repeat(np.diag(self.Qy)[None, :], SIG.shape[0], axis=0)
+        steer = SIG[:, :2] if rear_steer else SIG[:, :1]
+        lost = steer.min(axis=1) < self.stuck_steer_sigma
+        W[lost, 1] *= self.stuck_steer_yaw
+        return W
 
     @property
     def Fm(self) -> np.ndarray:
@@ -169,14 +202,16 @@ class LQRDesign:
     s_reduced: np.ndarray
 
 
-def design_lqr(model: StepModel, sigma, scaling: Scaling, mp: ModelParams, cfg: MPCConfig) -> LQRDesign:
-    """Solve the discrete Riccati equation of one mode (eq. 25) with ``B sigma``."""
+def design_lqr(model: StepModel, sigma, scaling: Scaling, mp: ModelParams, cfg: MPCConfig,
+               rear_steer: bool = True) -> LQRDesign:
+    """Solve the discrete Riccati equation of one mode (eq. 25) with ``B sigma``, on the tracking
+    weights of a design for ``sigma`` (:meth:`MPCConfig.weights`)."""
     sigma = np.maximum(np.asarray(sigma, dtype=float), cfg.min_sigma)
     sx, su = np.asarray(scaling.x_scale), np.asarray(scaling.u_scale)
     Phi = model.Phi / sx[:, None] * sx[None, :]
     Bxi = model.B_xi / sx[:, None] * (sigma * su)[None, :]
     M = Bxi + (mp.S / sx[:, None]) * (sigma * su)[None, :]
-    Qy, F = cfg.Qy, cfg.Fm
+    Qy, F = np.diag(cfg.weights(sigma, rear_steer)), cfg.Fm
     V = null_space(invariant_rows(model.v, mp) * sx[None, :])
     a = V.T @ Phi @ V
     b = V.T @ Bxi
@@ -275,7 +310,7 @@ class LQRMPC:
         k = {}
         k["sx"], k["su"], k["rho"], k["n_u"], k["n_slack"] = sx, su, rho, n_u, n_slack
         k["dbig"] = np.tile(self._sig * su, rho)
-        k["q"] = np.diag(cfg.Qy).copy()
+        k["q"] = cfg.weights(self._sig, lim.rear_steer)
         k["Fblk"] = np.kron(np.eye(rho), cfg.Fm)
         k["umax"] = np.asarray(lim.u_max)
         k["usc"] = np.tile(su, rho)
@@ -319,11 +354,12 @@ class LQRMPC:
         rho, n_u, n_slack = k["rho"], k["n_u"], k["n_slack"]
         sx, su = k["sx"], k["su"]
         if magnitudes is None:
-            sig, dhat, dbig = self._sig, self.offset(delta_hat), k["dbig"]
+            sig, dhat, dbig, q = self._sig, self.offset(delta_hat), k["dbig"], k["q"]
         else:
             sig = np.maximum(np.asarray(magnitudes[0], dtype=float), self.config.min_sigma)
             dhat = np.asarray(magnitudes[1], dtype=float)
             dbig = np.tile(sig * su, rho)
+            q = self.config.weights(sig, self.vehicle.limits.rear_steer)
         pr = prediction if prediction is not None else predict_free(model, xi0, rho,
                                                                     steer_map(self.vehicle.limits.rear_steer))
         # w = dbig * u_scaled + wconst
@@ -335,7 +371,7 @@ class LQRMPC:
         c = (pr.Ew @ wconst + pr.e0 - ref) / sx
         Tu = pr.Tw * (dbig / sx[:, None])
         tc = (pr.Tw @ wconst + pr.t0 - np.asarray(xi_ref, dtype=float)) / sx
-        QE = Eu * k["q"][None, :, None]
+        QE = Eu * q[None, :, None]
         PT = design.P @ Tu
         H = 2.0 * (np.einsum("jkn,jkm->nm", Eu, QE) + Tu.T @ PT + k["Fblk"])
         f = 2.0 * (np.einsum("jkn,jk->n", QE, c) + PT.T @ tc)

@@ -102,7 +102,14 @@ _SETTINGS = {
               "fuzzy_noise_gain": "noise_gain"},
 }
 _ALL_SETTINGS = {k for m in _SETTINGS.values() for k in m}
-_OWN_DEFAULTS = {"estimating": {"residual_steer_scale": _EST.steer_scale}}
+WEIGHT_FILTER = 0.6
+"""The blend weights' filter gain a of an MMFTCS (the typical and fuzzy recognizers')."""
+WEIGHT_FILTER_ESTIMATING = 0.8
+"""The same with the estimating recognizer (``mmftcs``): it reads a fault in one or two samples and
+its readings no longer flip between hypotheses at a change (the restart and the slope memory), so
+a faster hand-over buys tracking for a smaller cost in smoothness (docs/estimation.md, "How fast
+the blend hands over")."""
+_OWN_DEFAULTS = {"estimating": {"residual_steer_scale": _EST.steer_scale, "weight_filter": WEIGHT_FILTER_ESTIMATING}}
 """Where a recognizer's default differs from the shared parameter's (the residual recognizer's)."""
 
 
@@ -224,16 +231,19 @@ class MMFTCSController(_Recognising):
     (docs/recognizer.md; p = 1: eq. 10's weights as they are).  ``weight_filter`` a in (0, 1]: the
     blend weights follow them by lambda <- (1 - a) lambda + a lambda_recognized (still summing to 1),
     so that when the recognizer's degrees switch sharply the blended command moves over a few samples
-    instead of jumping (a = 1: no filter)."""
+    instead of jumping (a = 1: no filter; None: 0.8 with the estimating recognizer, 0.6 with the
+    others, ``WEIGHT_FILTER_ESTIMATING`` and ``WEIGHT_FILTER``)."""
 
     name = "mmftcs"
-    PARAMS = (Param("weight_filter", 0.6, "first-order filter gain a of the blend weights (1: no filter)",
+    PARAMS = (Param("weight_filter", WEIGHT_FILTER, "first-order filter gain a of the blend weights (1: no filter)",
                     float, 0.0, 1.0, lo_open=True),
               Param("weight_power", 2.0, "power p of the recognizer's degrees in the blend weights (1: as they are)",
                     float, 1.0, 20.0)) + _Recognising.PARAMS
 
     def __init__(self, vehicle: Vehicle, Ts: float, recognizer: str | Recognizer = "estimating",
-                 weight_filter: float = 0.6, weight_power: float = 2.0, **params):
+                 weight_filter: float | None = None, weight_power: float = 2.0, **params):
+        if weight_filter is None:       # the recognizer's own default (params_for shows it)
+            weight_filter = WEIGHT_FILTER_ESTIMATING if recognizer == "estimating" else WEIGHT_FILTER
         if not (0.0 < weight_filter <= 1.0):
             raise ValueError(f"weight_filter = {weight_filter!r} is not allowed: must be in (0, 1]")
         if not (1.0 <= weight_power <= 20.0):

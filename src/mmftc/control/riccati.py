@@ -144,7 +144,7 @@ def _same_design(SIG, PP, a, b):
 
 @njit(cache=True)
 def unconstrained_all(Phi, Bxi, g, xi0, REF, xi_ref, steer_now,
-                      sx, su, q, Fd, umax, step, lims, soft, s_rear,
+                      sx, su, QW, Fd, umax, step, lims, soft, s_rear,
                       SIG, DH, PP,
                       A, AqA, Bm, Gm, bv, Cv, sd, LEAD, Lst, Yst, Pst,
                       ZU, ZX, YO, BLOu, BHIu, RATE, LO, HI, FEAS):
@@ -155,7 +155,9 @@ def unconstrained_all(Phi, Bxi, g, xi0, REF, xi_ref, steer_now,
     k+1..k+rho; xi_ref (8): the terminal reference in xi coordinates; steer_now (2); the
     scales, weights and limits; soft: whether the soft limits are on; s_rear: S's delta_r ->
     alpha_r entry (0 in the front-steer-only layout); SIG, DH (M, 6), PP
-    (M, 8, 8): each mode's sigma, offsets and terminal weight.
+    (M, 8, 8), QW (M, 8): each mode's sigma, offsets, terminal weight and tracking weights (the
+    diagonal of Qy, ``MPCConfig.weights``: a function of sigma, so modes of the same sigma and P
+    share a factorisation).
     Out (per mode, kept for :func:`active_set`): A, AqA (8, 8); Bm, Gm (M, 8, 6); bv (M, 8);
     Cv (M, rho, 8) the c_j; sd (M, 8); LEAD (M) the mode whose factorisation a mode uses;
     Lst (M, rho, 6, 6), Yst (M, rho, 6, 8), Pst (M, rho + 1, 8, 8) the factors (filled for
@@ -169,12 +171,6 @@ def unconstrained_all(Phi, Bxi, g, xi0, REF, xi_ref, steer_now,
     for i in range(8):
         for k in range(8):
             A[i, k] = Phi[i, k] * sx[k] / sx[i]
-    for i in range(8):
-        for k in range(8):
-            s = 0.0
-            for ll in range(8):
-                s += A[ll, i] * q[ll] * A[ll, k]
-            AqA[i, k] = s
     GqG = np.empty((6, 6))
     GqA = np.empty((6, 8))
     PA = np.empty((8, 8))
@@ -219,17 +215,23 @@ def unconstrained_all(Phi, Bxi, g, xi0, REF, xi_ref, steer_now,
         LEAD[mo] = lead
         ok = True
         if lead == mo:
+            for i in range(8):
+                for k in range(8):
+                    s = 0.0
+                    for ll in range(8):
+                        s += A[ll, i] * QW[mo, ll] * A[ll, k]
+                    AqA[i, k] = s
             for a in range(6):
                 for b in range(6):
                     s = 0.0
                     for i in range(8):
-                        s += Gm[mo, i, a] * q[i] * Gm[mo, i, b]
+                        s += Gm[mo, i, a] * QW[mo, i] * Gm[mo, i, b]
                     GqG[a, b] = s
                 GqG[a, a] += Fd[a]
                 for k in range(8):
                     s = 0.0
                     for i in range(8):
-                        s += Gm[mo, i, a] * q[i] * A[i, k]
+                        s += Gm[mo, i, a] * QW[mo, i] * A[i, k]
                     GqA[a, k] = s
             for i in range(8):
                 for k in range(8):
@@ -293,7 +295,7 @@ def unconstrained_all(Phi, Bxi, g, xi0, REF, xi_ref, steer_now,
                     for k in range(8):
                         s += Pst[lead, j + 1, i, k] * bv[mo, k]
                     v[i] = s
-                    qc[i] = q[i] * Cv[mo, j, i]
+                    qc[i] = QW[mo, i] * Cv[mo, j, i]
                 for a in range(6):
                     s = 0.0
                     for i in range(8):
@@ -1028,11 +1030,12 @@ class RiccatiWorkspace:
         self._y = [np.zeros((rho, 6)), np.zeros((rho, 2)), np.zeros((rho, 6))]
         self._d = [np.zeros((rho, 6)), np.zeros((rho, 2)), np.zeros((rho, 6))]
 
-    def unconstrained(self, model, ctx, k, Fd, soft, SIG, DH, PP, s_rear: float = 1.0) -> None:
-        """:func:`unconstrained_all` for one sample (``k``: the bank's scales and limits; ``s_rear``:
-        the steer map's delta_r -> alpha_r entry, 0 without a rear steer)."""
+    def unconstrained(self, model, ctx, k, Fd, soft, SIG, DH, PP, QW, s_rear: float = 1.0) -> None:
+        """:func:`unconstrained_all` for one sample (``k``: the bank's scales and limits; ``QW``
+        (M, 8): each mode's tracking weights; ``s_rear``: the steer map's delta_r -> alpha_r entry,
+        0 without a rear steer)."""
         unconstrained_all(model.Phi, model.B_xi, model.g, ctx.xi0, ctx.ref, ctx.xi_ref, ctx.steer_now,
-                          k["sx"], k["su"], k["q"], Fd, k["umax"], k["step"], k["lims6"], soft, float(s_rear),
+                          k["sx"], k["su"], QW, Fd, k["umax"], k["step"], k["lims6"], soft, float(s_rear),
                           SIG, DH, PP,
                           self.A, self.AqA, self.Bm, self.Gm, self.bv, self.Cv, self.sd, self.LEAD,
                           self.Lst, self.Yst, self.Pst, self.ZU, self.ZX, self.YO, self.BLOu, self.BHIu,
