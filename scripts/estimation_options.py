@@ -27,8 +27,12 @@ OPTIONS = [
     ("estimated, no restart at a change", "mmftcs", {"estimate_change": 0.0}),
     ("estimated, steer scale 0.1 deg (the residual recognizer's)", "mmftcs", {"residual_steer_scale": 0.0017453292519943296}),
     ("estimated, evidence 2", "mmftcs", {"estimate_evidence": 2.0}),
+    ("estimated, the paper's weights for a lost steer (stuck_steer_yaw 1)", "mmftcs", {"stuck_steer_yaw": 1.0}),
+    ("estimated, blend filter 0.6 (the other MMFTCS's)", "mmftcs", {"weight_filter": 0.6}),
     ("estimated (mmftcs, the default)", "mmftcs", {}),
     ("the true fault (fault-oracle)", "fault-oracle", {}),
+    ("the true fault, the paper's weights for a lost steer (fault-oracle, stuck_steer_yaw 1)", "fault-oracle",
+     {"stuck_steer_yaw": 1.0}),
     ("no fault tolerance (mpc)", "mpc", {}),
 ]
 
