@@ -126,6 +126,8 @@ class ControllerBank:
         self.warm_start = bool(self.config.active_set_warm_start)
         """Start each mode's active-set solve from its last active set (a cache: the same optimum)."""
         self._fast_stack: dict[tuple, tuple] = {}
+        self._qw_cache: dict[tuple, np.ndarray] = {}
+        self._lost_sigma = float(self.config.mpc.stuck_steer_sigma)
         self._Fd = np.ascontiguousarray(np.diag(self.config.mpc.Fm))
         k0 = self.controllers[next(iter(self.controllers))]._k
         self._k = {n: k0[n] for n in ("sx", "su", "q", "umax", "step")}
@@ -244,7 +246,7 @@ class ControllerBank:
             SIG = np.array([self.controllers[n]._sig for n in modes])
             MASK = np.array([self.controllers[n]._mask for n in modes], dtype=bool)
             PP = np.array([self.design(n, ctx.v, ctx.mu).P for n in modes])
-            QW = cfg.weights_all(SIG, self.vehicle.limits.rear_steer)
+            QW = self._weights(SIG)
             stack = self._fast_stack[v_key] = (SIG, MASK, PP, QW)
         SIG, MASK, PP, QW = stack
         if magnitudes is None:
@@ -258,9 +260,7 @@ class ControllerBank:
                 for i in other.tolist():
                     PP[i] = self.design(modes[i], ctx.v, ctx.mu, sig_in[i].tolist()).P
             SIG = sig_in
-            steer = SIG[:, :2] if self.vehicle.limits.rear_steer else SIG[:, :1]
-            if steer.min() < cfg.stuck_steer_sigma:     # a design for a lost steer: its own weights
-                QW = cfg.weights_all(SIG, self.vehicle.limits.rear_steer)
+            QW = self._weights(SIG)
         if self._ric is not None:
             return self._solve_riccati(ctx, modes, SIG, DH, PP, QW)
         ws = self._condensed(ctx, SIG, DH, PP, QW)
@@ -274,6 +274,17 @@ class ControllerBank:
             else:
                 out[n] = self._daqp(ws, i, n)
         return out
+
+    def _weights(self, SIG) -> np.ndarray:
+        """(M, 8) each design's tracking weights (``MPCConfig.weights_all``), cached by which rows
+        have a lost steer (the weights depend on nothing else): a few µs per step, not a numpy
+        build of the array."""
+        thr, rear = self._lost_sigma, self.vehicle.limits.rear_steer
+        key = tuple(f < thr or (rear and r < thr) for f, r in SIG[:, :2].tolist())
+        W = self._qw_cache.get(key)
+        if W is None:
+            W = self._qw_cache[key] = self.config.mpc.weights_all(SIG, rear)
+        return W
 
     def _condensed(self, ctx: StepContext, SIG, DH, PP, QW):
         """Every given mode's condensed QP and its unconstrained optimum, in one compiled call
