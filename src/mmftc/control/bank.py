@@ -130,7 +130,7 @@ class ControllerBank:
         self._lost_sigma = float(self.config.mpc.stuck_steer_sigma)
         self._Fd = np.ascontiguousarray(np.diag(self.config.mpc.Fm))
         k0 = self.controllers[next(iter(self.controllers))]._k
-        self._k = {n: k0[n] for n in ("sx", "su", "q", "umax", "step")}
+        self._k = {n: k0[n] for n in ("sx", "su", "umax", "step")}
         self._k.update(lims6=np.ascontiguousarray(k0["lims"][:6]), slack_q=float(self.config.mpc.slack_quadratic),
                        slack_l=float(self.config.mpc.slack_linear))
         self._lin = kernels if self._compiled else None

@@ -132,14 +132,10 @@ class MPCConfig:
         """(8,) the diagonal of the tracking weight ``Qy`` of a design for the effectivenesses
         ``sigma`` (6): the yaw-rate entry times ``stuck_steer_yaw`` where a steer the car has
         (the rear one only if ``rear_steer``) is below ``stuck_steer_sigma``."""
-        q = np.diag(self.Qy).copy()
-        lost = sigma[0] < self.stuck_steer_sigma or (rear_steer and sigma[1] < self.stuck_steer_sigma)
-        if lost:
-            q[1] *= self.stuck_steer_yaw
-        return q
+        return self.weights_all(np.asarray(sigma, dtype=float)[None, :], rear_steer)[0]
 
     def weights_all(self, SIG: np.ndarray, rear_steer: bool = True) -> np.ndarray:
-        """(M, 8) :meth:`weights` for each row of ``SIG`` (M, 6)."""
+        """(M, 8) :meth:`weights` for each row of ``SIG`` (M, 6) (the one home of the rule)."""
         W = np.repeat(np.diag(self.Qy)[None, :], SIG.shape[0], axis=0)
         steer = SIG[:, :2] if rear_steer else SIG[:, :1]
         lost = steer.min(axis=1) < self.stuck_steer_sigma

@@ -105,10 +105,11 @@ _ALL_SETTINGS = {k for m in _SETTINGS.values() for k in m}
 WEIGHT_FILTER = 0.6
 """The blend weights' filter gain a of an MMFTCS (the typical and fuzzy recognizers')."""
 WEIGHT_FILTER_ESTIMATING = 0.8
-"""The same with the estimating recognizer (``mmftcs``): it reads a fault in one or two samples and
-its readings no longer flip between hypotheses at a change (the restart and the slope memory), so
-a faster hand-over buys tracking for a smaller cost in smoothness (docs/estimation.md, "How fast
-the blend hands over")."""
+"""The same with the estimating recognizer (``mmftcs``), chosen by measurement: with the
+per-actuator estimate most of what the MMFTCS loses to the fault-oracle at the median of
+``faults-offnominal`` is the hand-over after a fault is read, and 0.8 brings that median within
+1.5x of the fault-oracle's at a largest torque step 15 % below the hard switch's
+(docs/estimation.md, "How fast the blend hands over")."""
 _OWN_DEFAULTS = {"estimating": {"residual_steer_scale": _EST.steer_scale, "weight_filter": WEIGHT_FILTER_ESTIMATING}}
 """Where a recognizer's default differs from the shared parameter's (the residual recognizer's)."""
 
