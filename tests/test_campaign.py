@@ -384,3 +384,88 @@ def test_controller_parameters_in_a_spec(tmp_path):
                                          f'controllers = ["mpc", "passive"]\ncontroller_params = {bad}'), "bad.toml")
         with pytest.raises(UserInputError, match=re.escape(msg)):
             load_campaign_file(p)
+
+
+def _safety_rows():
+    """Three scenarios (a, b in family f1; c in f2) with mmftcs, mpc, passive, by hand:
+    a: mmftcs out of the stable range, mpc in -> mmftcs less stable than mpc there;
+    b: every controller in but passive;  c: mmftcs and mpc out (not less stable: mpc is out too).
+    The supervisor intervened in mmftcs's run of a only; c's rows predate the column."""
+    rows = []
+    table = {"a": ("f1", {"mmftcs": (False, 3), "mpc": (True, 0), "passive": (False, 0)}),
+             "b": ("f1", {"mmftcs": (True, 0), "mpc": (True, 0), "passive": (False, 0)}),
+             "c": ("f2", {"mmftcs": (False, None), "mpc": (False, None), "passive": (True, None)})}
+    for sc, (fam, by) in table.items():
+        for c, (inr, sup) in by.items():
+            r = {"run_id": f"{sc}-{c}", "family": fam, "controller": c, "scenario": "step-steer-20",
+                 "speed": 20.0, "mu": 0.3, "seed": None, "fault_kind": "stuck", "fault_actuators": "delta_f",
+                 "fault_magnitude": None, "fault_onset": 1.0, "mode": None, "scenario_key": f"key-{sc}",
+                 "status": "ok", "stable": True, "in_stable_range": inr, "yaw_rate_error_max": 0.1,
+                 "yaw_rate_error_rms": 0.05}
+            if sup is not None:
+                r["supervisor_interventions"] = sup
+            rows.append(r)
+    return rows
+
+
+def test_safety_keys_on_a_hand_made_table(tmp_path):
+    from mmftc.campaign.summary import less_stable_than_mpc_runs, summarise, write_summary
+    rows = _safety_rows()
+    s = summarise(rows, "safety")
+    c = s["controllers"]
+    assert c["mmftcs"]["less_stable_than_mpc"] == 1 and c["mpc"]["less_stable_than_mpc"] == 0
+    assert c["passive"]["less_stable_than_mpc"] == 2
+    assert c["mmftcs"]["in_stable_range_share"] == pytest.approx(1 / 3)
+    assert c["mmftcs"]["supervisor_intervention_share"] == pytest.approx(1 / 3)   # c's missing count is 0
+    assert c["mpc"]["supervisor_intervention_share"] == 0.0
+    f1, f2 = s["by_family"]["f1"], s["by_family"]["f2"]
+    assert f1["mmftcs"]["less_stable_than_mpc"] == 1 and f2["mmftcs"]["less_stable_than_mpc"] == 0
+    assert f1["passive"]["less_stable_than_mpc"] == 2 and f2["passive"]["less_stable_than_mpc"] == 0
+    assert f1["mmftcs"]["in_stable_range_share"] == 0.5 and f2["passive"]["in_stable_range_share"] == 1.0
+    assert f1["mmftcs"]["supervisor_intervention_share"] == 0.5
+    assert f2["mmftcs"]["supervisor_intervention_share"] == 0.0
+    assert {r["run_id"] for r in less_stable_than_mpc_runs(rows)} == {"a-mmftcs", "a-passive", "b-passive"}
+    # the twin is the same scenario and fault: mpc's run of another fault is not a's twin
+    other = [dict(r, fault_kind="offset") if r["run_id"] == "a-mpc" else r for r in rows]
+    assert summarise(other)["controllers"]["mmftcs"]["less_stable_than_mpc"] == 0
+    # rows written before scenario_key pair by their axis columns
+    old = [{k: v for k, v in r.items() if k != "scenario_key"} for r in rows]
+    for r in old:
+        r["scenario"] = r["run_id"].split("-")[0]
+    assert summarise(old)["controllers"]["mmftcs"]["less_stable_than_mpc"] == 1
+    # without mpc there is nothing to compare with: null
+    no_mpc = summarise([r for r in rows if r["controller"] != "mpc"])
+    assert no_mpc["controllers"]["mmftcs"]["less_stable_than_mpc"] is None
+    assert no_mpc["by_family"]["f1"]["mmftcs"]["less_stable_than_mpc"] is None
+    # summary.md's safety table and the figure
+    _, written = write_summary(rows, tmp_path, "safety")
+    md = (tmp_path / "summary.md").read_text()
+    assert "Safety: in stable range share, less stable than mpc, supervisor interventions" in md
+    assert "| all | mmftcs | 3 | 0.333 | 1 | 0.333 |" in md and "| f1 | passive | 2 | 0.000 | 2 | 0.000 |" in md
+    assert "figures/in_stable_range.png" in md
+    fig = tmp_path / "figures" / "in_stable_range.png"
+    assert fig in written and fig.stat().st_size > 5000
+    saved = json.loads((tmp_path / "summary.json").read_text())
+    assert saved["by_family"]["f1"]["mmftcs"]["less_stable_than_mpc"] == 1
+
+
+def test_faults_lowmu_expands_to_over_1000_runs_on_three_frictions(tmp_path, capsys):
+    spec, folder = load_campaign_file("faults-lowmu")          # a shipped name, as faults-1000
+    assert spec.description
+    runs = expand(spec, folder)
+    assert 1000 <= len(runs) <= 2500 and len({r.run_id for r in runs}) == len(runs)
+    assert {r.controller for r in runs} == {"mmftcs", "mpc", "fault-oracle", "passive"}
+    roads = {(r.scenario["road"]["mu"], r.scenario["road"].get("mu_right")) for r in runs}
+    assert roads == {(0.3, None), (0.5, None), (0.3, 0.9)}
+    steer = {r.scenario["steer"]["kind"] for r in runs}
+    assert steer == {"step", "sine", "path"}
+    speeds = {r.params["speed"] for r in runs if r.scenario["steer"]["kind"] != "path"}
+    assert speeds == {15.0, 20.0, 25.0}
+    assert all(r.scenario["duration"] == 4.0 for r in runs if r.scenario["steer"]["kind"] != "path")
+    kinds = {(r.params["fault_kind"], r.params["fault_magnitude"]) for r in runs}
+    for typical in (("loss_of_effectiveness", 0.5), ("loss_of_effectiveness", 0.1), ("offset", 298.36),
+                    ("offset", 0.017358), ("loss_of_effectiveness", 0.0), ("stuck", None), ("none", None)):
+        assert typical in kinds
+    assert all("+" not in (r.params["fault_actuators"] or "") for r in runs)        # single actuators
+    assert main(["campaign", "faults-lowmu", "--out", str(tmp_path / "o"), "--dry-run"]) == 0
+    assert f"{len(runs)} runs, 4 controllers" in capsys.readouterr().out

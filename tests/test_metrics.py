@@ -68,3 +68,14 @@ def test_in_stable_range_is_stable_and_within_the_sideslip_and_slip_ranges():
     spun = _traj([8] * 4, None)
     spun.meta["diverged"] = True
     assert in_stable_range(spun) is False
+
+
+def test_supervisor_interventions_count_the_samples_where_it_acted():
+    from mmftc.sim.metrics import supervisor_interventions
+    active = np.array([0.0, 1.0, 1.0, 0.0, np.nan, 1.0])
+    tr = _traj([8] * 6, None, supervisor_active=active)
+    assert supervisor_interventions(tr) == 3            # a NaN is not an intervention
+    r = run_metrics(tr)
+    assert r["supervisor_interventions"] == 3 and r["in_stable_range"] is True
+    assert run_metrics(_traj([8] * 4, None))["supervisor_interventions"] == 0    # no supervisor: 0
+    assert supervisor_interventions(Trajectory({"t": np.zeros(0)}, {})) == 0

@@ -3,17 +3,24 @@
 Written from the rows alone (``DIR/runs/*.json`` or ``results.parquet``):
 
 * ``summary.json`` -- ``{"campaign", "runs", "failed", "controllers": {name: {"runs",
-  "failed", "stable_share", "in_stable_range_share", "dlc_pass_share", "swd_pass_share",
+  "failed", "stable_share", "in_stable_range_share", "less_stable_than_mpc",
+  "supervisor_intervention_share", "dlc_pass_share", "swd_pass_share",
   <metric>: {"p50", "p90", "p99", "max"}}}, "by_family": ...}``, shares and percentiles over
   the runs that finished (failed runs have no metrics; a diverged run counts as not stable and
   its metrics up to the divergence are included).  ``stable`` is the contract's (no
   divergence: |beta| < 30 deg, |gamma| < 3 rad/s, finite state); ``in_stable_range`` is
   stricter: stable, |beta| within the vehicle's sideslip limit (5 deg) and no |kappa| ever
   beyond its stable range (0.1); the pass shares count the runs of that manoeuvre;
+  ``less_stable_than_mpc`` counts the runs out of the stable range whose ``mpc`` twin (the same
+  scenario and fault with controller ``mpc``) stays in it (0 for ``mpc``, null without ``mpc``);
+  ``supervisor_intervention_share`` is the share of runs with ``supervisor_interventions`` > 0
+  (a row without that column, from a campaign before it, counts as 0);
 * ``summary.md`` -- the same as tables;
 * ``figures/yaw_rate_error.png`` -- the distribution of the largest yaw-rate error per
-  controller, and ``figures/stable_vs_magnitude.png`` -- the stable share against the fault
-  magnitude for each fault kind with magnitudes.
+  controller, ``figures/stable_vs_magnitude.png`` -- the stable share against the fault
+  magnitude for each fault kind with magnitudes, and ``figures/in_stable_range.png`` -- the
+  share of runs in the stable range per family and controller, with the runs less stable
+  than mpc's twin.
 """
 
 from __future__ import annotations
@@ -28,7 +35,7 @@ from mmftc.sim.trajectory import atomic_write_json, atomic_write_text
 
 PERCENTILE_METRICS = ("yaw_rate_error_max", "yaw_rate_error_rms", "alpha_f_error_max", "sideslip_max",
                       "slip_ratio_max", "slip_ratio_violation_s", "controller_step_us_median", "fault_cost_rms",
-                      "fault_identification_delay_s", "yaw_rate_steady_error")
+                      "fault_identification_delay_s", "yaw_rate_steady_error", "supervisor_interventions")
 CAR_KEYS = ("family", "scenario", "vehicle", "layout", "controller_vehicle")
 """A campaign with the car axes (``vehicle``, ``layout``, ``controller_vehicle``) is also summarised
 per these (``by_car``)."""
@@ -46,10 +53,23 @@ def _share(rows, key):
     return (sum(v) / len(v)) if v else None
 
 
+def _intervened(r: dict) -> bool:
+    """The supervisor intervened at least once in this run (a missing or null count is 0)."""
+    v = r.get("supervisor_interventions")
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0
+
+
+def supervisor_intervention_share(rows) -> float | None:
+    """Share of the finished runs where the supervisor intervened (None without a finished run)."""
+    ok = [r for r in rows if r.get("status") == "ok"]
+    return sum(_intervened(r) for r in ok) / len(ok) if ok else None
+
+
 def _stats(rows) -> dict:
     ok = [r for r in rows if r.get("status") == "ok"]
     out = {"runs": len(rows), "failed": len(rows) - len(ok), "stable_share": _share(rows, "stable"),
            "in_stable_range_share": _share(rows, "in_stable_range"),
+           "supervisor_intervention_share": supervisor_intervention_share(rows),
            "dlc_pass_share": _share(rows, "dlc_passes"), "swd_pass_share": _share(rows, "swd_passes")}
     for m in PERCENTILE_METRICS:
         out[m] = _pcts(_values(rows, m))
@@ -70,7 +90,9 @@ def _family_stats(rows) -> dict:
     return {"runs": st["runs"], "stable_share": st["stable_share"],
             "fault_cost_rms_p50": (st["fault_cost_rms"] or {}).get("p50"),
             "fault_identified_share": st["fault_identified_share"],
-            "in_stable_range_share": st["in_stable_range_share"], "dlc_pass_share": st["dlc_pass_share"],
+            "in_stable_range_share": st["in_stable_range_share"],
+            "supervisor_intervention_share": st["supervisor_intervention_share"],
+            "dlc_pass_share": st["dlc_pass_share"],
             "swd_pass_share": st["swd_pass_share"],
             "yaw_rate_error_max_p50": (st["yaw_rate_error_max"] or {}).get("p50"),
             "yaw_rate_error_max_p90": (st["yaw_rate_error_max"] or {}).get("p90")}
@@ -131,6 +153,58 @@ def fault_cost_ratios(rows: list[dict], reference: str = "mpc") -> dict[str, np.
     return {k: np.array(v) for k, v in out.items()}
 
 
+def _pair_key(r: dict) -> tuple:
+    """What a run shares with the other controllers' runs of the same scenario and fault: the
+    scenario without its faults (``scenario_key``, which holds the car axes too) and the fault
+    columns; rows written before ``scenario_key`` existed fall back to the axis columns."""
+    fault = (r.get("fault_kind"), str(r.get("fault_actuators")), r.get("fault_magnitude"), r.get("fault_onset"),
+             r.get("mode"))
+    if r.get("scenario_key"):
+        return (r["scenario_key"],) + fault
+    return tuple(r.get(k) for k in ("family", "scenario", "speed", "mu", "seed")) + fault
+
+
+def _flag(v) -> bool | None:
+    """A row's boolean (Python, numpy or 0/1), None where missing or NaN."""
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return None
+    return bool(v)
+
+
+def _mpc_in_range(rows: list[dict], reference: str = "mpc") -> dict[tuple, bool] | None:
+    """Per pair key, whether ``reference``'s finished run stayed in the stable range; None when
+    the campaign has no run of ``reference``."""
+    ref = [r for r in rows if r.get("controller") == reference]
+    if not ref:
+        return None
+    return {_pair_key(r): _flag(r.get("in_stable_range")) for r in ref
+            if r.get("status") == "ok" and _flag(r.get("in_stable_range")) is not None}
+
+
+def less_stable_than_mpc_runs(rows: list[dict], reference: str = "mpc",
+                              twins: dict[tuple, bool] | None = None) -> list[dict] | None:
+    """The finished runs, of any controller but ``reference``, that left the stable range where
+    ``reference``'s twin (the same scenario and fault) stayed in it; None when the campaign has no
+    run of ``reference``.  ``twins``: :func:`_mpc_in_range` of the whole campaign, when ``rows``
+    are a part of it."""
+    twins = _mpc_in_range(rows, reference) if twins is None else twins
+    if twins is None:
+        return None
+    return [r for r in rows if r.get("controller") != reference and r.get("status") == "ok"
+            and _flag(r.get("in_stable_range")) is False and twins.get(_pair_key(r)) is True]
+
+
+def _less_stable_counts(rows: list[dict], twins: dict[tuple, bool] | None,
+                        controllers, reference: str = "mpc") -> dict[str, int | None]:
+    """Per controller, how many of ``rows`` are less stable than ``reference``'s twin."""
+    if twins is None:
+        return {c: None for c in controllers}
+    counts = {c: 0 for c in controllers}
+    for r in less_stable_than_mpc_runs(rows, reference, twins):
+        counts[r["controller"]] = counts.get(r["controller"], 0) + 1
+    return counts
+
+
 def _pcts(v: np.ndarray, ps=PERCENTILES, top=True) -> dict | None:
     if not v.size:
         return None
@@ -145,14 +219,20 @@ def summarise(rows: list[dict], name: str = "") -> dict:
         by_c[r["controller"]].append(r)
         by_fc[r.get("family", "")][r["controller"]].append(r)
     ratios = fault_cost_ratios(rows)
+    twins = _mpc_in_range(rows)
     controllers = {c: _stats(rs) for c, rs in by_c.items()}
+    less = _less_stable_counts(rows, twins, controllers)
     for c, st in controllers.items():
         st["fault_cost_ratio_vs_mpc"] = _pcts(ratios.get(c, np.zeros(0)), (50, 90), top=False)
+        st["less_stable_than_mpc"] = less[c]
     by_family = {}
     for f, d in by_fc.items():
-        fr = fault_cost_ratios([r for rs in d.values() for r in rs])
+        frows = [r for rs in d.values() for r in rs]
+        fr = fault_cost_ratios(frows)
+        fless = _less_stable_counts(frows, twins, d)
         by_family[f] = {c: _family_stats(rs) | {"fault_cost_ratio_vs_mpc": _pcts(fr.get(c, np.zeros(0)), (50, 90),
-                                                                                  top=False)}
+                                                                                  top=False),
+                                                "less_stable_than_mpc": fless[c]}
                         for c, rs in d.items()}
     out = {
         "campaign": name,
@@ -236,6 +316,18 @@ def summary_markdown(s: dict, wall: dict | None = None) -> str:
                          f"{_fmt((st.get('fault_cost_ratio_vs_mpc') or {}).get('p50'))} / "
                          f"{_fmt((st.get('fault_cost_ratio_vs_mpc') or {}).get('p90'))} | "
                          f"{_fmt(st.get('fault_identified_share'), '.3f')} |")
+    lines += ["", "Safety: in stable range share, less stable than mpc, supervisor interventions (the runs out of "
+              "the stable range whose mpc twin, the same scenario and fault, stays in it; the share of runs "
+              "where the supervisor replaced the controller's command at least once):", "",
+              "| family | controller | runs | in stable range | less stable than mpc | supervisor intervened |",
+              "| --- | --- | --- | --- | --- | --- |"]
+    blocks = [("all", s["controllers"])] + list(s["by_family"].items())
+    for f, d in blocks:
+        for c, st in d.items():
+            less = st.get("less_stable_than_mpc")
+            lines.append(f"| {f} | {c} | {st['runs']} | {_fmt(st.get('in_stable_range_share'), '.3f')} | "
+                         f"{'-' if less is None else less} | "
+                         f"{_fmt(st.get('supervisor_intervention_share'), '.3f')} |")
     if s.get("by_car"):
         lines += ["", "By car (" + " / ".join(CAR_KEYS) + "; p50 over the group's runs):", "",
                   "| " + " / ".join(CAR_KEYS) + " | controller | runs | stable share | yaw-rate error RMS (rad/s) "
@@ -249,7 +341,8 @@ def summary_markdown(s: dict, wall: dict | None = None) -> str:
                              f"{_fmt(p['yaw_rate_error_rms'])} | {_fmt(p['yaw_rate_steady_error'], '.3%')} | "
                              f"{_fmt(p['mode_accuracy'], '.3f')} |")
     lines += ["", "![yaw-rate error](figures/yaw_rate_error.png)", "",
-              "![stable share against fault magnitude](figures/stable_vs_magnitude.png)", ""]
+              "![stable share against fault magnitude](figures/stable_vs_magnitude.png)", "",
+              "![in stable range share per family](figures/in_stable_range.png)", ""]
     return "\n".join(lines)
 
 
@@ -305,11 +398,51 @@ def plot_summary(rows: list[dict], folder: Path) -> list[Path]:
         bottom.grid(True, alpha=0.3)
     axes[0][0].set_ylabel("share of runs")
     axes[1][0].set_ylabel("median largest |γ − γ_r| (rad/s)")
-    axes[0][0].legend(fontsize=7)
+    if axes[0][0].get_legend_handles_labels()[0]:
+        axes[0][0].legend(fontsize=7)
     p = folder / "stable_vs_magnitude.png"
     _save(fig, p)
     written.append(p)
+
+    p = folder / "in_stable_range.png"
+    plot_in_stable_range(rows, p, controllers)
+    written.append(p)
     return written
+
+
+def plot_in_stable_range(rows: list[dict], path: Path, controllers: list[str] | None = None) -> None:
+    """Bars of the share of runs in the stable range per family and controller; above each bar of
+    a controller with runs less stable than mpc's twin, their number."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    controllers = controllers or list(dict.fromkeys(r["controller"] for r in rows))
+    families = list(dict.fromkeys(r.get("family", "") for r in rows))
+    twins = _mpc_in_range(rows)
+    width = 0.8 / max(1, len(controllers))
+    fig, ax = plt.subplots(figsize=(max(6.0, 0.5 * len(families) * len(controllers) + 2.0), 4.2))
+    x = np.arange(len(families))
+    for ci, c in enumerate(controllers):
+        shares, less = [], []
+        for f in families:
+            rs = [r for r in rows if r.get("family", "") == f and r["controller"] == c]
+            sh = _share(rs, "in_stable_range")
+            shares.append(np.nan if sh is None else sh)
+            less.append(_less_stable_counts(rs, twins, [c])[c])
+        xs = x + (ci - (len(controllers) - 1) / 2) * width
+        ax.bar(xs, shares, width, label=c, color=f"C{ci}")
+        for xi, sh, n in zip(xs, shares, less):
+            if n and np.isfinite(sh):
+                ax.annotate(f"{n}", (xi, sh), xytext=(0, 2), textcoords="offset points", ha="center",
+                            va="bottom", fontsize=7, color="black")
+    ax.set_xticks(x, families, rotation=20 if len(families) > 3 else 0, ha="right" if len(families) > 3 else "center")
+    ax.set_ylim(0, 1.08)
+    ax.set_ylabel("share of runs in the stable range")
+    ax.set_title("In the stable range per family (numbers: runs out of it whose mpc twin stays in)", fontsize=9)
+    ax.grid(True, axis="y", alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
+    _save(fig, path)
 
 
 def _save(fig, path: Path) -> None:

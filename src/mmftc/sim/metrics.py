@@ -32,6 +32,9 @@ Beside the contract metrics, counts and a verdict that ``mmftc run``, the paper'
                         ever beyond its stable range
     sensor_rejections   production sensors: readings the state estimator did not use (not
                         finite, out of range, or beyond its gate); only in runs with them
+    supervisor_interventions  samples where the controller's safety supervisor replaced its
+                        command (the record column ``supervisor_active`` nonzero); 0 for a
+                        controller without a supervisor (no such column)
 
 With production sensors (``[sensors] set = "production"``), two more of the contract's:
 
@@ -197,6 +200,20 @@ def invalid_inputs(traj: Trajectory) -> int:
     return int(bad.sum())
 
 
+SUPERVISOR_COLUMN = "supervisor_active"
+"""The record column (a controller's ``info`` entry, 0/1 per sample) that says the supervisor
+replaced the controller's command at that sample."""
+
+
+def supervisor_interventions(traj: Trajectory) -> int:
+    """Samples where the supervisor intervened (``SUPERVISOR_COLUMN`` finite and nonzero); 0 where the
+    record has no such column (a controller without a supervisor)."""
+    if SUPERVISOR_COLUMN not in traj or len(traj) == 0:
+        return 0
+    v = np.asarray(traj[SUPERVISOR_COLUMN], dtype=float)
+    return int(np.sum(np.isfinite(v) & (v != 0.0)))
+
+
 def in_stable_range(traj: Trajectory, metrics: dict | None = None) -> bool:
     """Stricter than ``stable``: no divergence, max |beta| within the vehicle's sideslip limit
     (the record's ``sideslip_limit``) and no |kappa| ever beyond its stable range.
@@ -238,10 +255,12 @@ def steady_yaw_rate_error(traj: Trajectory, window: float = STEADY_WINDOW_S) -> 
 
 def run_metrics(traj: Trajectory) -> dict:
     """The contract metrics of one run and ``qp_fallbacks``, ``invalid_inputs``, ``in_stable_range``,
-    ``yaw_rate_steady_error`` (what ``mmftc run`` writes to metrics.json and a campaign to its rows)."""
+    ``supervisor_interventions``, ``yaw_rate_steady_error`` (what ``mmftc run`` writes to metrics.json
+    and a campaign to its rows)."""
     m = compute_metrics(traj)
     out = {**m, "qp_fallbacks": qp_fallbacks(traj), "invalid_inputs": invalid_inputs(traj),
-           "in_stable_range": in_stable_range(traj, m), "yaw_rate_steady_error": steady_yaw_rate_error(traj)}
+           "in_stable_range": in_stable_range(traj, m), "supervisor_interventions": supervisor_interventions(traj),
+           "yaw_rate_steady_error": steady_yaw_rate_error(traj)}
     if "se_rejected" in traj:      # production sensors
         out.update(production_metrics(traj))
         out["sensor_rejections"] = sensor_rejections(traj)
