@@ -147,7 +147,7 @@ def test_riccati_gives_the_condensed_commands_at_every_horizon(horizon, monkeypa
     cond, ric = _banks(horizon)
     daqp_calls = _count_daqp(monkeypatch, ric)
     rng = np.random.default_rng(100 + horizon)
-    slack_seen = binding = fallback = 0
+    slack_seen = binding = fallback = handed = 0
     for trial in range(4):
         active = trial % 2 == 1
         o = _binding_obs(rng) if active else _small_obs(rng)
@@ -164,8 +164,33 @@ def test_riccati_gives_the_condensed_commands_at_every_horizon(horizon, monkeypa
         binding += int(ric.binding.sum())
         slack_seen += sum(b[m].slack > 1e-3 for m in b)
         fallback += sum(b[m].status == STATUS_FALLBACK for m in b)
+        handed += ric.envelope_handovers
     assert binding >= 8 and slack_seen >= 4              # the active branch really ran, slack used
-    assert len(daqp_calls) == fallback                  # DAQP only where both fall back
+    # DAQP only where both fall back, or where beta or gamma leaves the envelope (the active set
+    # holds the slip limits; the condensed QP every row)
+    assert handed <= len(daqp_calls) <= fallback + handed
+
+
+@pytest.mark.parametrize("horizon", [2, 5])
+def test_riccati_solves_the_slip_limits_without_daqp_when_the_envelope_is_off(horizon, monkeypatch):
+    """With the envelope's beta and gamma rows off (the stable slip ranges only), every binding
+    mode is solved by the dual active set: DAQP runs only where both paths fall back."""
+    from mmftc.control.envelope import EnvelopeConfig
+    cond, ric = _banks(horizon, envelope=EnvelopeConfig(enabled=False))
+    daqp_calls = _count_daqp(monkeypatch, ric)
+    rng = np.random.default_rng(200 + horizon)
+    fallback = binding = 0
+    for _ in range(3):
+        o = _binding_obs(rng)
+        dh = rng.normal(0, [0.005, 0.003, 100, 100, 100, 100])
+        ctx = cond.prepare(o, _preview(o, horizon, rng), None)
+        a, b = cond.solve(ctx, range(1, 9), dh), ric.solve(ctx, range(1, 9), dh)
+        _assert_same(a, b, 1e-8)
+        assert ric.envelope_handovers == 0
+        binding += int(ric.binding.sum())
+        fallback += sum(b[m].status == STATUS_FALLBACK for m in b)
+    assert binding >= 8
+    assert len(daqp_calls) == fallback
 
 
 @pytest.mark.parametrize("horizon", [2, 9])

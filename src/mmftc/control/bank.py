@@ -85,6 +85,9 @@ class StepContext:
     steer_now: np.ndarray
     v: float
     mu: float
+    lims: np.ndarray | None = None
+    """The soft limits on the eight predicted states at this sample, scaled (the envelope at the
+    told friction and the speed, ``envelope.py``); None: the bank's static ones."""
 
 
 SIGMA_STEP = 0.05
@@ -131,8 +134,14 @@ class ControllerBank:
         self._Fd = np.ascontiguousarray(np.diag(self.config.mpc.Fm))
         k0 = self.controllers[next(iter(self.controllers))]._k
         self._k = {n: k0[n] for n in ("sx", "su", "umax", "step")}
-        self._k.update(lims6=np.ascontiguousarray(k0["lims"][:6]), slack_q=float(self.config.mpc.slack_quadratic),
+        st = vehicle.stability
+        stable = np.r_[st.slip_angle_front, st.slip_angle_rear, np.full(4, st.slip_ratio)]
+        self._k.update(lims6=np.ascontiguousarray(stable / k0["sx"][2:]), slack_q=float(self.config.mpc.slack_quadratic),
                        slack_l=float(self.config.mpc.slack_linear))
+        self._lims_cache: dict[tuple, np.ndarray] = {}
+        self.envelope_handovers = 0
+        """'riccati': the modes of the last solve handed to the condensed QP because their beta or
+        gamma left the envelope (the active set holds the slip limits only)."""
         self._lin = kernels if self._compiled else None
         self._lin_p = kernels.pack(vehicle) if self._compiled else None
         self._lin_flags = (bool(self.config.loads_from_imu), self.config.stiffness == "secant")
@@ -159,9 +168,20 @@ class ControllerBank:
         if d is None:
             mp = self.static_params(mu)
             m = step_model(np.zeros(8), v_grid, mp, self.Ts, self._compiled)
-            d = design_lqr(m, sig, self.scaling, mp, self.config.mpc, self.vehicle.limits.rear_steer)
+            d = design_lqr(m, sig, self.scaling, mp, self.config.mpc, self.vehicle.limits.rear_steer, key[2])
             self._designs[key] = d
         return d
+
+    def envelope_limits(self, v: float, mu: float) -> np.ndarray:
+        """(8,) the envelope's limits on the predicted states at speed v and friction mu, scaled
+        (``EnvelopeConfig.limits``; cached per grid speed and friction, like the Riccati schedule)."""
+        key = (self.grid_speed(v), round(float(mu), 3))
+        lim = self._lims_cache.get(key)
+        if lim is None:
+            si = self.config.mpc.envelope.limits(self.vehicle, key[1], key[0])
+            lim = self._lims_cache[key] = np.ascontiguousarray(
+                np.minimum(si / np.asarray(self.scaling.x_scale), 1e30))
+        return lim
 
     def static_params(self, mu: float) -> ModelParams:
         """The control model's constants at static loads and friction mu (cached)."""
@@ -197,7 +217,7 @@ class ControllerBank:
                 xi0 += y
             return StepContext(model=StepModel(Phi=Phi, B_xi=Bxi, g=g, v=float(obs.v)), mp=None, xi0=xi0,
                                xi_ref=xi_ref, ref=ref_path, steer_now=steer,
-                               v=float(obs.v), mu=float(obs.mu))
+                               v=float(obs.v), mu=float(obs.mu), lims=self.envelope_limits(obs.v, obs.mu))
         fz = quasi_static_loads(obs.ax, obs.ay, self.vehicle.body) if self.config.loads_from_imu else None
         if fz is None and self.config.stiffness == "origin":
             mp = self.static_params(obs.mu)
@@ -217,7 +237,7 @@ class ControllerBank:
         xi_ref[2] = -ref[0] - mp.lf * ref[1] / v
         xi_ref[3] = -ref[0] + mp.lr * ref[1] / v
         return StepContext(model=m, mp=mp, xi0=xi0, xi_ref=xi_ref, ref=ref_path, steer_now=steer[:2],
-                           v=float(obs.v), mu=float(obs.mu))
+                           v=float(obs.v), mu=float(obs.mu), lims=self.envelope_limits(obs.v, obs.mu))
 
     def solve(self, ctx: StepContext, modes: Iterable[int], delta_hat, magnitudes=None) -> dict[int, MPCResult]:
         """Each named mode's LQR-MPC command.  ``magnitudes``: (sigma, Delta_u), arrays (len(modes), 6)
@@ -232,7 +252,9 @@ class ControllerBank:
             mag = None if magnitudes is None else (magnitudes[0][i], magnitudes[1][i])
             d = self.design(n, ctx.v, ctx.mu, None if mag is None else mag[0])
             out[n] = self.controllers[n].solve(ctx.model, d, ctx.xi0, ctx.ref, ctx.xi_ref,
-                                               ctx.steer_now, delta_hat, pred, mag)
+                                               ctx.steer_now, delta_hat, pred, mag,
+                                               None if ctx.lims is None else ctx.lims * self.scaling.x_scale,
+                                               round(ctx.mu, 3))
         return out
 
     def _solve_compiled(self, ctx: StepContext, modes: list[int], delta_hat, magnitudes) -> dict[int, MPCResult]:
@@ -246,7 +268,7 @@ class ControllerBank:
             SIG = np.array([self.controllers[n]._sig for n in modes])
             MASK = np.array([self.controllers[n]._mask for n in modes], dtype=bool)
             PP = np.array([self.design(n, ctx.v, ctx.mu).P for n in modes])
-            QW = self._weights(SIG)
+            QW = self._weights(SIG, ctx.mu)
             stack = self._fast_stack[v_key] = (SIG, MASK, PP, QW)
         SIG, MASK, PP, QW = stack
         if magnitudes is None:
@@ -260,7 +282,7 @@ class ControllerBank:
                 for i in other.tolist():
                     PP[i] = self.design(modes[i], ctx.v, ctx.mu, sig_in[i].tolist()).P
             SIG = sig_in
-            QW = self._weights(SIG)
+            QW = self._weights(SIG, ctx.mu)
         if self._ric is not None:
             return self._solve_riccati(ctx, modes, SIG, DH, PP, QW)
         ws = self._condensed(ctx, SIG, DH, PP, QW)
@@ -275,15 +297,16 @@ class ControllerBank:
                 out[n] = self._daqp(ws, i, n)
         return out
 
-    def _weights(self, SIG) -> np.ndarray:
+    def _weights(self, SIG, mu: float = 1.0) -> np.ndarray:
         """(M, 8) each design's tracking weights (``MPCConfig.weights_all``), cached by which rows
         have a lost steer (the weights depend on nothing else): a few µs per step, not a numpy
         build of the array."""
         thr, rear = self._lost_sigma, self.vehicle.limits.rear_steer
-        key = tuple(f < thr or (rear and r < thr) for f, r in SIG[:, :2].tolist())
+        mu = round(float(mu), 3)
+        key = (mu,) + tuple(f < thr or (rear and r < thr) for f, r in SIG[:, :2].tolist())
         W = self._qw_cache.get(key)
         if W is None:
-            W = self._qw_cache[key] = self.config.mpc.weights_all(SIG, rear)
+            W = self._qw_cache[key] = self.config.mpc.weights_all(SIG, rear, mu)
         return W
 
     def _condensed(self, ctx: StepContext, SIG, DH, PP, QW):
@@ -298,9 +321,15 @@ class ControllerBank:
         self._fast.predict_into(m.Phi, m.B_xi, m.g, ctx.xi0, ws.Ew, ws.e0, ws.Tw, ws.t0, float(self.S[3, 1]))
         self._fast.assemble_all(ws.Ew, ws.e0, ws.Tw, ws.t0, ctx.ref, ctx.xi_ref, ctx.steer_now,
                                 k["sx"], k["su"], QW, self._Fd,
-                                k["umax"], k["step"], k["lims6"], k["slack_q"], k["slack_l"], SIG, DH, PP,
+                                k["umax"], k["step"], self._lims8(ctx), k["slack_q"], k["slack_l"], SIG, DH, PP,
                                 ws.H, ws.F, ws.A, ws.BHI, ws.BLO, ws.ZU, ws.LO, ws.HI, ws.FEAS, ws.L, ws.y)
         return ws
+
+    def _lims8(self, ctx: StepContext) -> np.ndarray:
+        """The scaled soft limits of this sample (the envelope's), or the static ones."""
+        if ctx.lims is not None:
+            return ctx.lims
+        return self.envelope_limits(ctx.v, ctx.mu)
 
     def _daqp(self, ws, i: int, n: int) -> MPCResult:
         """Mode n's condensed QP (row i of the workspace) by its DAQP workspace, warm from the last
@@ -323,16 +352,29 @@ class ControllerBank:
             rws = self._ric_ws[len(modes)] = self._ric.RiccatiWorkspace(len(modes), cfg.horizon)
         k = self._k
         soft = bool(cfg.soft_constraints)
-        rws.unconstrained(ctx.model, ctx, k, self._Fd, soft, SIG, DH, PP, QW, float(self.S[3, 1]))
-        self._last_feas = rws.FEAS
+        lims = self._lims8(ctx)
+        self.envelope_handovers = 0
+        rws.unconstrained(ctx.model, ctx, k, self._Fd, soft, SIG, DH, PP, QW, float(self.S[3, 1]), lims[2:])
+        # the envelope's beta and gamma rows, which the active set does not hold: a mode whose
+        # optimum leaves them goes to the condensed QP (the same problem, every row)
+        body = (np.abs(rws.YO[:, :, :2]) > lims[:2]).any(axis=(1, 2)) if soft else np.zeros(len(modes), bool)
+        feas_all = rws.FEAS & ~body
+        self._last_feas = feas_all
         su = k["su"]
         U = (rws.ZU[:, 0, :] * su).clip(rws.LO, rws.HI)
         out = {}
-        for i, (n, feasible) in enumerate(zip(modes, rws.FEAS.tolist())):
+        for i, (n, feasible, leaves) in enumerate(zip(modes, feas_all.tolist(), body.tolist())):
             if feasible:
                 out[n] = MPCResult(u=U[i], status=STATUS_OK, slack=0.0, iterations=0)
                 continue
-            status, iters = rws.active_set(i, k, soft, self._warm.get(n) if self.warm_start else None)
+            if leaves:
+                status = 1
+                self.envelope_handovers += 1
+            else:
+                status, iters = rws.active_set(i, k, soft, self._warm.get(n) if self.warm_start else None)
+                if status == 0 and soft and (np.abs(rws.body_outputs(i)) > lims[:2] + 1e-9).any():
+                    status = 1
+                    self.envelope_handovers += 1
             if status == 0:
                 if self.warm_start:
                     self._warm[n] = rws.active()

@@ -1,7 +1,7 @@
 """The bank's eight QPs assembled in one compiled call, and the ones that need no solver skipped.
 
 ``LQRMPC.solve`` (``lqr_mpc.py``) is the readable reference: it builds one mode's condensed QP
-with numpy and solves it with DAQP.  At horizon 2 that QP has 12 inputs and 4 slacks, so
+with numpy and solves it with DAQP.  At horizon 2 that QP has 12 inputs and 6 slacks, so
 numpy's per-call overhead (about 40 small array operations, ~80 µs a mode) and the DAQP call
 (~25 µs) dominate the MMFTCS step.  :func:`assemble_all` builds exactly the same QP data for
 every mode in one numba-compiled loop, and also returns each mode's *unconstrained* optimum
@@ -21,6 +21,8 @@ import numpy as np
 from mmftc._jit import njit
 
 INF = 1e30
+N_GROUPS = 3
+"""Slacks per predicted sample (``lqr_mpc.SOFT_GROUP``: slip angles, slip ratios, beta and gamma)."""
 RATE_MIN_SIGMA = 0.05
 """Below this effectiveness the steer-rate bound on what is delivered is not put on the command
 (an actuator that delivers almost none of its command is not rate-limited by it)."""
@@ -66,7 +68,9 @@ def assemble_all(Ew, e0, Tw, t0, REF, xi_ref, steer_now,
     tracking weights (the diagonal of Qy, ``MPCConfig.weights``);
     out: H (M, n, n), F (M, n), A (M, m, n), BHI, BLO (M, n + m), ZU (M, n_u) the unconstrained
     scaled inputs, LO, HI (M, 6) the first step's command bounds, FEAS (M) the feasibility of ZU.
-    n = n_u + n_slack, m = 2 (rho - 1) + 2 * 6 rho (soft rows) or 2 (rho - 1) without slack.
+    n = n_u + n_slack, m = 2 (rho - 1) + 2 * 8 rho (soft rows) or 2 (rho - 1) without slack;
+    lims (8): the soft limits on the eight predicted states, scaled (``envelope.py``), three slacks
+    per sample (``lqr_mpc.SOFT_GROUP``).
     """
     rho = e0.shape[0]
     n_u = 6 * rho
@@ -170,16 +174,16 @@ def assemble_all(Ew, e0, Tw, t0, REF, xi_ref, steer_now,
                 BLO[mo, n + r] = -step[a] / SIG[mo, a]
         if n_slack > 0:
             for j in range(rho):
-                for i in range(6):
-                    r1 = m_rate + 6 * j + i
-                    r2 = m_rate + 6 * rho + 6 * j + i
+                for i in range(8):
+                    r1 = m_rate + 8 * j + i
+                    r2 = m_rate + 8 * rho + 8 * j + i
                     for nn in range(n_u):
-                        A[mo, r1, nn] = Eu[j, 2 + i, nn]
-                        A[mo, r2, nn] = Eu[j, 2 + i, nn]
-                    sl = n_u + 2 * j + (0 if i < 2 else 1)
+                        A[mo, r1, nn] = Eu[j, i, nn]
+                        A[mo, r2, nn] = Eu[j, i, nn]
+                    sl = n_u + N_GROUPS * j + (2 if i < 2 else (0 if i < 4 else 1))   # lqr_mpc.SOFT_GROUP
                     A[mo, r1, sl] = -1.0
                     A[mo, r2, sl] = 1.0
-                    x0f = c[j, 2 + i] + REF[j, 2 + i] / sx[2 + i]
+                    x0f = c[j, i] + REF[j, i] / sx[i]
                     BHI[mo, n + r1] = lims[i] - x0f
                     BLO[mo, n + r1] = -INF
                     BHI[mo, n + r2] = INF
@@ -239,8 +243,8 @@ class BankWorkspace:
 
     def __init__(self, n_modes: int, rho: int, soft: bool):
         n_u = 6 * rho
-        n = n_u + (2 * rho if soft else 0)
-        m = 2 * (rho - 1) + (12 * rho if soft else 0)
+        n = n_u + (N_GROUPS * rho if soft else 0)
+        m = 2 * (rho - 1) + (16 * rho if soft else 0)
         self.H = np.zeros((n_modes, n, n))
         self.F = np.zeros((n_modes, n))
         self.A = np.zeros((n_modes, m, n))

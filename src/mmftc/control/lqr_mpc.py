@@ -30,8 +30,11 @@ input can move, so the Riccati equation is solved on the 6-dimensional subspace
 where they vanish (every plant state lies on it) and P is zero across them.
 
 Constraints: hard limits on the commands (steer angle and rate, motor torque,
-also on what the faulty actuator then delivers); soft limits, with slack, on the
-predicted slip ratios and slip angles, so the QP is never infeasible.  The QP is
+also on what the faulty actuator then delivers); soft limits, with slack, on every
+predicted state: the stable handling envelope of ``envelope.py`` (|beta| <= beta_lim,
+|gamma| <= mu g / v, the slip angles and slip ratios within their limits at the road's
+friction), so the QP is never infeasible.  Three slacks per predicted sample: one for the
+slip angles, one for the slip ratios, one for beta and gamma.  The QP is
 solved with DAQP; a failed solve falls back to the unconstrained optimum (the LQR
 law) clipped to the hard limits, and is reported in the status.
 """
@@ -46,7 +49,8 @@ import numpy as np
 from scipy.linalg import null_space, solve_discrete_are
 
 from mmftc.control.base import Status
-from mmftc.control.fastqp import RATE_MIN_SIGMA
+from mmftc.control.envelope import EnvelopeConfig
+from mmftc.control.fastqp import N_GROUPS, RATE_MIN_SIGMA
 from mmftc.control.scaling import Scaling
 from mmftc.params import Vehicle
 from mmftc.vehicle.model import S_STEER, ModelParams, linearise_discretise, steer_map
@@ -56,6 +60,9 @@ STATUS_OK, STATUS_FALLBACK, STATUS_INVALID_INPUT = Status.OK, Status.FALLBACK, S
 _KAPPA = slice(4, 8)
 _ALPHA = slice(2, 4)
 _INF = 1e30
+SOFT_GROUP = (2, 2, 0, 0, 1, 1, 1, 1)
+"""The slack each predicted state's soft limit shares, per sample: 0 the slip angles, 1 the slip
+ratios, 2 beta and gamma (the envelope's body motion)."""
 
 
 def _diag(value, n: int, name: str) -> np.ndarray:
@@ -85,7 +92,10 @@ class MPCConfig:
     slack_linear: float = 1e4
     """Linear weight of the slack (makes the soft constraint exact when it can hold)."""
     soft_constraints: bool = True
-    """Keep predicted |kappa| and |alpha| inside the stable ranges (soft)."""
+    """Keep the predicted state inside its limits (soft): the envelope's, or with ``envelope``
+    disabled the stable ranges of |kappa| and |alpha|."""
+    envelope: EnvelopeConfig = field(default_factory=EnvelopeConfig)
+    """The stable handling envelope the soft limits keep (``envelope.py``)."""
     speed_step: float = 0.5
     """Speed grid of the Riccati schedule, m/s: terminal costs are solved once per mode and grid speed."""
     stuck_steer_yaw: float = 5.0
@@ -98,6 +108,13 @@ class MPCConfig:
     theirs (none has a steer below 0.5)."""
     stuck_steer_sigma: float = 0.1
     """Effectiveness of a steer below which a design counts it as lost (``stuck_steer_yaw``)."""
+    slip_weight_mu_power: float = 2.0
+    """The tracking weights of beta, alpha_f and alpha_r times min(1, mu)^p at road friction mu (the
+    told one).  The reference's sideslip and slip angles are those of a steady turn; in mmftc's tyre
+    a given force takes 1/mu times the slip angle, so on a slippery road they are large, and
+    following them in a transient with the paper's weights rotates the car past the yaw rate asked
+    for (docs/safety.md, "The slip targets on a slippery road").  0: the paper's weights on every
+    road; at mu = 1 the paper's weights either way."""
     min_sigma: float = 1e-6
     """Smallest sigma used in a design (a zero-effectiveness actuator is designed as nearly zero).
     Small enough that the QP gains nothing from commanding a dead actuator: at 1e-3, with the input
@@ -116,8 +133,13 @@ class MPCConfig:
         if not (math.isfinite(self.stuck_steer_yaw) and self.stuck_steer_yaw >= 1.0):
             raise ValueError(f"MPCConfig.stuck_steer_yaw = {self.stuck_steer_yaw!r} is not allowed: must be >= 1 "
                              "(1: the paper's weights for every design)")
+        if not isinstance(self.envelope, EnvelopeConfig):
+            raise ValueError(f"MPCConfig.envelope = {self.envelope!r} is not allowed: must be an EnvelopeConfig")
         if not (0.0 <= self.stuck_steer_sigma <= 1.0):
             raise ValueError(f"MPCConfig.stuck_steer_sigma = {self.stuck_steer_sigma!r} is not allowed: must be in [0, 1]")
+        if not (math.isfinite(self.slip_weight_mu_power) and 0.0 <= self.slip_weight_mu_power <= 10.0):
+            raise ValueError(f"MPCConfig.slip_weight_mu_power = {self.slip_weight_mu_power!r} is not allowed: "
+                             "must be in [0, 10]")
         for n in ("slack_quadratic", "slack_linear", "speed_step", "min_sigma"):
             v = getattr(self, n)
             if not (math.isfinite(v) and v > 0):
@@ -128,18 +150,21 @@ class MPCConfig:
         """The state weight of the tracking cost, Q + C'RC with C = I."""
         return np.diag(_diag(self.Q, 8, "Q") + _diag(self.R, 8, "R"))
 
-    def weights(self, sigma, rear_steer: bool = True) -> np.ndarray:
+    def weights(self, sigma, rear_steer: bool = True, mu: float = 1.0) -> np.ndarray:
         """(8,) the diagonal of the tracking weight ``Qy`` of a design for the effectivenesses
-        ``sigma`` (6): the yaw-rate entry times ``stuck_steer_yaw`` where a steer the car has
-        (the rear one only if ``rear_steer``) is below ``stuck_steer_sigma``."""
-        return self.weights_all(np.asarray(sigma, dtype=float)[None, :], rear_steer)[0]
+        ``sigma`` (6) at road friction ``mu``: the yaw-rate entry times ``stuck_steer_yaw`` where a
+        steer the car has (the rear one only if ``rear_steer``) is below ``stuck_steer_sigma``; the
+        sideslip and slip-angle entries times min(1, mu)^``slip_weight_mu_power``."""
+        return self.weights_all(np.asarray(sigma, dtype=float)[None, :], rear_steer, mu)[0]
 
-    def weights_all(self, SIG: np.ndarray, rear_steer: bool = True) -> np.ndarray:
+    def weights_all(self, SIG: np.ndarray, rear_steer: bool = True, mu: float = 1.0) -> np.ndarray:
         """(M, 8) :meth:`weights` for each row of ``SIG`` (M, 6) (the one home of the rule)."""
         W = np.repeat(np.diag(self.Qy)[None, :], SIG.shape[0], axis=0)
         steer = SIG[:, :2] if rear_steer else SIG[:, :1]
         lost = steer.min(axis=1) < self.stuck_steer_sigma
         W[lost, 1] *= self.stuck_steer_yaw
+        if self.slip_weight_mu_power > 0.0 and mu < 1.0:
+            W[:, [0, 2, 3]] *= max(float(mu), 1e-3) ** self.slip_weight_mu_power
         return W
 
     @property
@@ -199,15 +224,15 @@ class LQRDesign:
 
 
 def design_lqr(model: StepModel, sigma, scaling: Scaling, mp: ModelParams, cfg: MPCConfig,
-               rear_steer: bool = True) -> LQRDesign:
+               rear_steer: bool = True, mu: float = 1.0) -> LQRDesign:
     """Solve the discrete Riccati equation of one mode (eq. 25) with ``B sigma``, on the tracking
-    weights of a design for ``sigma`` (:meth:`MPCConfig.weights`)."""
+    weights of a design for ``sigma`` at road friction ``mu`` (:meth:`MPCConfig.weights`)."""
     sigma = np.maximum(np.asarray(sigma, dtype=float), cfg.min_sigma)
     sx, su = np.asarray(scaling.x_scale), np.asarray(scaling.u_scale)
     Phi = model.Phi / sx[:, None] * sx[None, :]
     Bxi = model.B_xi / sx[:, None] * (sigma * su)[None, :]
     M = Bxi + (mp.S / sx[:, None]) * (sigma * su)[None, :]
-    Qy, F = np.diag(cfg.weights(sigma, rear_steer)), cfg.Fm
+    Qy, F = np.diag(cfg.weights(sigma, rear_steer, mu)), cfg.Fm
     V = null_space(invariant_rows(model.v, mp) * sx[None, :])
     a = V.T @ Phi @ V
     b = V.T @ Bxi
@@ -297,12 +322,12 @@ class LQRMPC:
 
     def _build_static(self) -> None:
         """Everything of the QP that depends only on the configuration (built once)."""
-        cfg, lim, st = self.config, self.vehicle.limits, self.vehicle.stability
+        cfg, lim = self.config, self.vehicle.limits
         rho = cfg.horizon
         sx = np.asarray(self.scaling.x_scale)
         su = np.asarray(self.scaling.u_scale)
         n_u = 6 * rho
-        n_slack = 2 * rho if cfg.soft_constraints else 0
+        n_slack = N_GROUPS * rho if cfg.soft_constraints else 0
         k = {}
         k["sx"], k["su"], k["rho"], k["n_u"], k["n_slack"] = sx, su, rho, n_u, n_slack
         k["dbig"] = np.tile(self._sig * su, rho)
@@ -318,19 +343,17 @@ class LQRMPC:
                 R_[2 * (j - 1) + a, 6 * j + a] = su[a]
                 R_[2 * (j - 1) + a, 6 * (j - 1) + a] = -su[a]
         k["R"] = R_
-        lims = np.r_[st.slip_angle_front, st.slip_angle_rear, np.full(4, st.slip_ratio)] / sx[2:]
-        k["lims"] = np.tile(lims, rho)
-        S_ = np.zeros((rho, 6, 2 * rho))
+        S_ = np.zeros((rho, 8, N_GROUPS * rho))
         for j in range(rho):
-            S_[j, :2, 2 * j] = 1.0
-            S_[j, 2:, 2 * j + 1] = 1.0
-        k["S2"] = S_.reshape(6 * rho, 2 * rho)
+            for i, grp in enumerate(SOFT_GROUP):
+                S_[j, i, N_GROUPS * j + grp] = 1.0
+        k["S2"] = S_.reshape(8 * rho, N_GROUPS * rho)
         k["Hslack"] = np.eye(n_slack) * 2.0 * cfg.slack_quadratic
         k["fslack"] = np.full(n_slack, cfg.slack_linear)
-        k["inf_rows"] = np.full(6 * rho, _INF)
+        k["inf_rows"] = np.full(8 * rho, _INF)
         k["slack_hi"] = np.full(n_slack, _INF)
         k["slack_lo"] = np.zeros(n_slack)
-        k["ref_scale"] = 1.0 / sx[2:]
+        k["ref_scale"] = 1.0 / sx
         self._k = k
 
     def offset(self, delta_hat) -> np.ndarray:
@@ -338,24 +361,27 @@ class LQRMPC:
         return np.where(self._mask, np.asarray(delta_hat, dtype=float), 0.0)
 
     def solve(self, model: StepModel, design: LQRDesign, xi0, ref, xi_ref, steer_now, delta_hat,
-              prediction: "Prediction | None" = None, magnitudes=None) -> MPCResult:
+              prediction: "Prediction | None" = None, magnitudes=None, lims=None, mu: float = 1.0) -> MPCResult:
         """One QP.  ``xi0``: the measured state in steer-free coordinates; ``ref``: R_r, one (8)
         for the whole horizon or one per predicted sample k+1..k+rho (rho, 8); ``xi_ref``: the
         last in xi coordinates (the terminal cost's); ``steer_now``: the steer in force (delta_f, delta_r),
         from which the rate limit counts; ``delta_hat``: the observer's offsets.
         ``prediction`` (the same for every mode at one sample) is built if not given.
         ``magnitudes``: (sigma, Delta_u) of the six actuators to use at this sample instead of
-        the mode's own sigma and its share of ``delta_hat``."""
+        the mode's own sigma and its share of ``delta_hat``.  ``lims``: the soft limits on the
+        eight predicted states (SI, ``EnvelopeConfig.limits``); None: the envelope at the tyre set's
+        own friction and the model's speed.  ``mu``: the road friction of the tracking weights."""
         k = self._k
         rho, n_u, n_slack = k["rho"], k["n_u"], k["n_slack"]
         sx, su = k["sx"], k["su"]
         if magnitudes is None:
-            sig, dhat, dbig, q = self._sig, self.offset(delta_hat), k["dbig"], k["q"]
+            sig, dhat, dbig = self._sig, self.offset(delta_hat), k["dbig"]
+            q = k["q"] if mu >= 1.0 else self.config.weights(sig, self.vehicle.limits.rear_steer, mu)
         else:
             sig = np.maximum(np.asarray(magnitudes[0], dtype=float), self.config.min_sigma)
             dhat = np.asarray(magnitudes[1], dtype=float)
             dbig = np.tile(sig * su, rho)
-            q = self.config.weights(sig, self.vehicle.limits.rear_steer)
+            q = self.config.weights(sig, self.vehicle.limits.rear_steer, mu)
         pr = prediction if prediction is not None else predict_free(model, xi0, rho,
                                                                     steer_map(self.vehicle.limits.rear_steer))
         # w = dbig * u_scaled + wconst
@@ -386,12 +412,15 @@ class LQRMPC:
         rate = k["step"] / sig[:2]
         blocks, bu, bl = [k["R"]], [np.tile(rate, rho - 1)], [-np.tile(rate, rho - 1)]
         if n_slack:
-            Xs2 = Eu[:, 2:, :].reshape(6 * rho, n_u)            # alpha_f, alpha_r, kappa x4
-            x0f = (c[:, 2:] + ref[:, 2:] * k["ref_scale"]).reshape(-1)   # their scaled value at u = 0
+            if lims is None:
+                lims = self.config.envelope.limits(self.vehicle, self.vehicle.tyre.mu, model.v)
+            lim_s = np.tile(np.minimum(np.asarray(lims, dtype=float) / sx, _INF), rho)
+            Xs2 = Eu.reshape(8 * rho, n_u)                      # every predicted state
+            x0f = (c + ref * k["ref_scale"]).reshape(-1)        # its scaled value at u = 0
             blocks.append(np.hstack([Xs2, -k["S2"]]))           # x - s <= lim
             blocks.append(np.hstack([Xs2, k["S2"]]))            # x + s >= -lim
-            bu += [k["lims"] - x0f, k["inf_rows"]]
-            bl += [-k["inf_rows"], -k["lims"] - x0f]
+            bu += [lim_s - x0f, k["inf_rows"]]
+            bl += [-k["inf_rows"], -lim_s - x0f]
             Hs = np.zeros((n_u + n_slack, n_u + n_slack))
             Hs[:n_u, :n_u] = H
             Hs[n_u:, n_u:] = k["Hslack"]

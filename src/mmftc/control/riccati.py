@@ -1030,12 +1030,14 @@ class RiccatiWorkspace:
         self._y = [np.zeros((rho, 6)), np.zeros((rho, 2)), np.zeros((rho, 6))]
         self._d = [np.zeros((rho, 6)), np.zeros((rho, 2)), np.zeros((rho, 6))]
 
-    def unconstrained(self, model, ctx, k, Fd, soft, SIG, DH, PP, QW, s_rear: float = 1.0) -> None:
+    def unconstrained(self, model, ctx, k, Fd, soft, SIG, DH, PP, QW, s_rear: float = 1.0, lims=None) -> None:
         """:func:`unconstrained_all` for one sample (``k``: the bank's scales and limits; ``QW``
         (M, 8): each mode's tracking weights; ``s_rear``: the steer map's delta_r -> alpha_r entry,
-        0 without a rear steer)."""
+        0 without a rear steer; ``lims``: the soft limits on the six slips, scaled, None the bank's
+        static ones)."""
+        self._lims = np.ascontiguousarray(k["lims6"] if lims is None else lims, dtype=float)
         unconstrained_all(model.Phi, model.B_xi, model.g, ctx.xi0, ctx.ref, ctx.xi_ref, ctx.steer_now,
-                          k["sx"], k["su"], QW, Fd, k["umax"], k["step"], k["lims6"], soft, float(s_rear),
+                          k["sx"], k["su"], QW, Fd, k["umax"], k["step"], self._lims, soft, float(s_rear),
                           SIG, DH, PP,
                           self.A, self.AqA, self.Bm, self.Gm, self.bv, self.Cv, self.sd, self.LEAD,
                           self.Lst, self.Yst, self.Pst, self.ZU, self.ZX, self.YO, self.BLOu, self.BHIu,
@@ -1050,13 +1052,26 @@ class RiccatiWorkspace:
             max_iter = 20 * 8 * self.rho
         yu, ys, yo = self._y
         du, ds, do_ = self._d
-        return active_set(i, soft, k["su"], k["lims6"], k["slack_q"], k["slack_l"], tol, max_iter,
+        return active_set(i, soft, k["su"], self._lims, k["slack_q"], k["slack_l"], tol, max_iter,
                           self.A, self.Bm, self.Gm, self.LEAD, self.Lst, self.Yst, self.ZU, self.YO,
                           self.BLOu, self.BHIu, self.RATE,
                           self.U, self.S, self.YP, self.act, self.lam, self.nact, self.inA, self.free,
                           self.lam_s, self.slot, self.Mm, self.Lm, self.Vu, self.Vo, self.vs,
                           yu, ys, yo, du, ds, do_, self._w0 if warm is None else warm,
                           0 if warm is None else len(warm))
+
+    def body_outputs(self, i: int) -> np.ndarray:
+        """(rho, 2) the scaled predicted beta and gamma of mode index ``i`` at the active-set inputs
+        ``self.U`` (the steer does not move them at once: they are the states z_{j+1}), for the
+        envelope's limits on them, which the active set does not hold (the bank hands a mode whose
+        beta or gamma leaves them to the condensed QP)."""
+        A, B, b = self.A, self.Bm[i], self.bv[i]
+        z = self.ZX[i, 0].copy()
+        out = np.empty((self.rho, 2))
+        for j in range(self.rho):
+            z = A @ z + B @ self.U[j] + b
+            out[j] = z[:2]
+        return out
 
     def active(self) -> np.ndarray:
         """The active set :func:`active_set` ended with (constraint ids, a copy)."""
