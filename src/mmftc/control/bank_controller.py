@@ -6,6 +6,7 @@ One step, in order::
                 -> recognise (hook: lambda, and the recognizer's new memory)
                 -> bank.solve (the QPs of the modes ``select`` names)
                 -> combine (hook: the command from the modes' commands and lambda)
+                -> supervisor (where the controller has one: the envelope kept, ``supervisor.py``)
                 -> observer.record (this sample, for the next update)
 
 The run state is one immutable :class:`BankControllerState`: the observer's state, the
@@ -27,13 +28,16 @@ import numpy as np
 from mmftc.control.bank import QP_METHODS, BankConfig, ControllerBank
 from mmftc.control.base import CONTROL_ERRORS, Command, Observation, StatefulController, Status, safe_hold
 from mmftc.control.disturbance import DisturbanceConfig, DisturbanceState
+from mmftc.control.envelope import BETA_LIM_MAX_DEG
 from mmftc.control.lqr_mpc import MPCConfig
 from mmftc.control.observer import ObserverConfig, ObserverState
 from mmftc.control.registry import Param
-from mmftc.faults import MODES, FaultEstimate
+from mmftc.control.supervisor import SupervisorConfig, held_prediction, supervise
+from mmftc.faults import MODES, NORMAL_MODE, FaultEstimate
 from mmftc.params import ACTUATORS, STATE_NAMES, Vehicle
 
 _MPC, _OBS, _BANK, _DIST = MPCConfig(), ObserverConfig(), BankConfig(), DisturbanceConfig()
+_ENV = _MPC.envelope
 PREVIEWS = ("hold", "yaw", "extrapolate")
 
 BANK_PARAMS: tuple[Param, ...] = (
@@ -43,7 +47,21 @@ BANK_PARAMS: tuple[Param, ...] = (
     Param("F", float(_MPC.F), "input weight (scaled inputs, times I6)", float, 0.0, lo_open=True),
     Param("stuck_steer_yaw", _MPC.stuck_steer_yaw, "factor on the yaw-rate tracking weight of a design in which a "
           "steer is lost (effectiveness below 0.1: stuck or dead); 1: the paper's weights everywhere", float, 1.0, 1e6),
-    Param("soft_constraints", _MPC.soft_constraints, "keep predicted |kappa|, |alpha| in the stable ranges (soft)", bool),
+    Param("soft_constraints", _MPC.soft_constraints, "soft limits on the predicted states (the envelope's; off: none)",
+          bool),
+    Param("envelope", _ENV.enabled, "keep the stable handling envelope in every LQR-MPC: |beta|, |gamma| <= mu g / v, "
+          "the slips at the tyre's peak at mu (soft; false: the stable slip ranges only; docs/safety.md)", bool),
+    Param("beta_lim_deg", _ENV.beta_lim_deg, "envelope: |beta| limit, deg", float, 0.0, BETA_LIM_MAX_DEG, lo_open=True),
+    Param("yaw_rate_margin", _ENV.yaw_rate_margin, "envelope: |gamma| <= yaw_rate_margin * mu g / v", float, 0.0, 2.0,
+          lo_open=True),
+    Param("alpha_fraction", _ENV.alpha_fraction, "envelope: |alpha| <= this share of the peak slip angle at mu "
+          "(at most the stable range)", float, 0.0, 1.0, lo_open=True),
+    Param("kappa_fraction", _ENV.kappa_fraction, "envelope: |kappa| <= this share of the peak slip ratio at mu",
+          float, 0.0, 1.0, lo_open=True),
+    Param("kappa_margin", _ENV.kappa_margin, "envelope: |kappa| <= this share of the stable slip ratio", float, 0.0,
+          1.0, lo_open=True),
+    Param("slip_weight_mu_power", _MPC.slip_weight_mu_power, "tracking weights of beta and the slip angles times "
+          "min(1, mu)^p (0: the paper's on every road)", float, 0.0, 10.0),
     Param("slack_quadratic", _MPC.slack_quadratic, "quadratic weight of the soft-limit slack", float, 0.0, lo_open=True),
     Param("slack_linear", _MPC.slack_linear, "linear weight of the soft-limit slack", float, 0.0, lo_open=True),
     Param("speed_step", _MPC.speed_step, "speed grid of the Riccati schedule, m/s", float, 0.0, 10.0, lo_open=True),
@@ -72,10 +90,16 @@ def bank_config(horizon=_MPC.horizon, Q=_MPC.Q, R=_MPC.R, F=_MPC.F, stuck_steer_
                 slack_quadratic=_MPC.slack_quadratic, slack_linear=_MPC.slack_linear, speed_step=_MPC.speed_step,
                 observer_horizon=_OBS.horizon, observer_filter_gain=_OBS.filter_gain, observer_S=_OBS.S,
                 loads_from_imu=_BANK.loads_from_imu, stiffness=_BANK.stiffness, qp_method=_BANK.qp_method,
-                offset_free=_DIST.enabled, disturbance_gain=_DIST.gain) -> BankConfig:
+                offset_free=_DIST.enabled, disturbance_gain=_DIST.gain,
+                envelope=_ENV.enabled, beta_lim_deg=_ENV.beta_lim_deg, yaw_rate_margin=_ENV.yaw_rate_margin,
+                alpha_fraction=_ENV.alpha_fraction, kappa_fraction=_ENV.kappa_fraction,
+                kappa_margin=_ENV.kappa_margin, slip_weight_mu_power=_MPC.slip_weight_mu_power) -> BankConfig:
     """The :class:`BankConfig` of the bank parameters (:data:`BANK_PARAMS`)."""
+    env = replace(_ENV, enabled=envelope, beta_lim_deg=beta_lim_deg, yaw_rate_margin=yaw_rate_margin,
+                  alpha_fraction=alpha_fraction, kappa_fraction=kappa_fraction, kappa_margin=kappa_margin)
     mpc = replace(_MPC, horizon=horizon, Q=Q, R=R, F=F, stuck_steer_yaw=stuck_steer_yaw, soft_constraints=soft_constraints,
-                  slack_quadratic=slack_quadratic, slack_linear=slack_linear, speed_step=speed_step)
+                  slack_quadratic=slack_quadratic, slack_linear=slack_linear, speed_step=speed_step, envelope=env,
+                  slip_weight_mu_power=slip_weight_mu_power)
     obs = replace(_OBS, horizon=observer_horizon, filter_gain=observer_filter_gain, S=observer_S)
     dist = replace(_DIST, enabled=offset_free, gain=disturbance_gain)
     return replace(_BANK, mpc=mpc, observer=obs, loads_from_imu=loads_from_imu, stiffness=stiffness,
@@ -122,6 +146,9 @@ class BankController(StatefulController):
 
     PARAMS = BANK_PARAMS
     uses_observer = True
+    supervisor = SupervisorConfig(enabled=False)
+    """The simplex supervisor (``supervisor.py``); off for the controllers it would compare against
+    (the nominal law is the single MPC's), on for the MMFTCS family."""
 
     def __init__(self, vehicle: Vehicle, Ts: float, *, name: str | None = None, config: BankConfig | None = None,
                  modes=None, preview: str = "yaw", **params):
@@ -262,6 +289,32 @@ class BankController(StatefulController):
         self._state = new_state
         return Command(u=u, status=status, info=info)
 
+    def _supervise(self, ctx, obs: Observation, rec, dhat, u, info: dict) -> np.ndarray:
+        """The supervisor's command for ``u`` (``supervisor.supervise``), its decision in ``info``:
+        supervisor_active (1 where the command was replaced), supervisor_theta (the share of the
+        controller's own command in what went out), supervisor_fallback, supervisor_excess (the
+        prediction's relative excess over the envelope, <= 0 inside)."""
+        belief = self.believed_delivery(obs, rec, dhat)
+        sig, dl = (np.ones(6), np.zeros(6)) if belief is None else (np.asarray(belief[0], dtype=float),
+                                                                     np.asarray(belief[1], dtype=float))
+        m = ctx.model
+        rho = self.bank.config.mpc.horizon
+        a1, M1 = held_prediction(m.Phi, m.B_xi, m.g, ctx.xi0, self.bank.S, sig, dl, rho)
+        a0, M0 = held_prediction(m.Phi, m.B_xi, m.g, ctx.xi0, self.bank.S, np.ones(6), np.zeros(6), rho)
+        a, M = np.stack([a1, a0]), np.stack([M1, M0])
+        lims = self.bank.envelope_limits(ctx.v, ctx.mu) * np.asarray(self.bank.scaling.x_scale)
+
+        def nominal():
+            r = self.bank.solve(ctx, [NORMAL_MODE], dhat, (np.ones((1, 6)), np.zeros((1, 6))))
+            return r[NORMAL_MODE].u
+
+        d = supervise(u, nominal, a, M, lims, self.supervisor)
+        info["supervisor_active"] = 1.0 if d.active else 0.0
+        info["supervisor_theta"] = d.theta
+        info["supervisor_fallback"] = 1.0 if d.fallback else 0.0
+        info["supervisor_excess"] = d.excess
+        return d.u
+
     def _step(self, obs: Observation):
         """The step of the module docstring; returns the command, its status, the info and the new
         state, its ``u_last`` the command (set by :meth:`step` only when the command is finite).
@@ -282,6 +335,8 @@ class BankController(StatefulController):
         modes = self.select(obs, rec)
         results = self.bank.solve(ctx, modes, dhat, self.magnitudes(obs, rec, modes))
         u, status, info = self.combine(obs, results, rec)
+        if self.supervisor.enabled:
+            u = self._supervise(ctx, obs, rec, dhat, u, info)
         est = getattr(rec, "estimate", None)
         if est is not None:
             info.update(estimate_info(est))

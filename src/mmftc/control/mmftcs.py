@@ -25,6 +25,7 @@ import numpy as np
 
 from mmftc.control.bank_controller import BANK_PARAMS, BankController, BankControllerState
 from mmftc.control.registry import Param
+from mmftc.control.supervisor import SupervisorConfig
 from mmftc.faults import MODES, NORMAL_MODE
 from mmftc.params import Vehicle
 from mmftc.recognizer import make_recognizer
@@ -137,7 +138,12 @@ def lambda_info(lam) -> dict:
 class _Recognising(BankController):
     """A bank controller that runs a recognizer every sample (after the observer update)."""
 
-    PARAMS = BANK_PARAMS + RESIDUAL_PARAMS + ESTIMATE_PARAMS + FUZZY_PARAMS
+    PARAMS = BANK_PARAMS + (
+        Param("supervisor", True, "the simplex supervisor: the command goes out only where its prediction keeps "
+              "the stable envelope, or the nominal LQR-MPC's would not (docs/safety.md)", bool),
+        Param("supervisor_tolerance", SupervisorConfig().tolerance, "supervisor: relative excess over a limit "
+              "still counted as inside", float, 0.0, 1.0),
+    ) + RESIDUAL_PARAMS + ESTIMATE_PARAMS + FUZZY_PARAMS
 
     @classmethod
     def params_for(cls, fixed) -> tuple[Param, ...]:
@@ -148,7 +154,9 @@ class _Recognising(BankController):
         return tuple(replace(p, default=defaults[p.name]) if p.name in defaults else p
                      for p in cls.PARAMS if p.name not in _ALL_SETTINGS or p.name in own)
 
-    def __init__(self, vehicle: Vehicle, Ts: float, recognizer: str | Recognizer = "estimating", **params):
+    def __init__(self, vehicle: Vehicle, Ts: float, recognizer: str | Recognizer = "estimating",
+                 supervisor: bool = True, supervisor_tolerance: float = SupervisorConfig().tolerance, **params):
+        self.supervisor = SupervisorConfig(enabled=bool(supervisor), tolerance=float(supervisor_tolerance))
         self.recognizer = _recognizer(recognizer, params, vehicle)
         self._scaled: dict[tuple[float, float], Recognizer] = {}
         """Cache: the recognizer with its residual scales widened, per ``Observation.noise_scale``."""
@@ -309,6 +317,12 @@ class RecognisingOracle(_Recognising):
     ``mmftc modeset``)."""
 
     name = "recognising-oracle"
+
+    def __init__(self, vehicle: Vehicle, Ts: float, recognizer: str | Recognizer = "estimating",
+                 supervisor: bool = False, **params):
+        """As every recognising controller, but unsupervised by default: it is the truth's command that
+        the recognizer's calibration reads (``mmftc modeset``)."""
+        super().__init__(vehicle, Ts, recognizer, supervisor=supervisor, **params)
 
     def select(self, obs, rec):
         m = obs.mode_signal

@@ -1,0 +1,125 @@
+"""A supervisor in the style of the simplex architecture: the fault-tolerant command goes out only
+where it keeps the stable handling envelope, or where the nominal law would not keep it either.
+
+The simplex architecture (Sha, 2001; Seto, Krogh, Sha and Chutinan, 1998) runs a high-performance
+controller beside a verified safety controller, and a decision module passes the first one's
+command only while the plant stays in a region from which the safety controller can recover it.
+Here the high-performance controller is the MMFTCS, the safety controller its nominal LQR-MPC (the
+single MPC's law, mode 8 designed for healthy actuators, with the same disturbance estimate), and
+the region the envelope of ``envelope.py``, checked on the one-horizon prediction of the control
+model with the command held and the actuators delivering what the controller believes they do
+(``BankController.believed_delivery``: sigma u + Delta) and, a command judged by the worse of the
+two, delivering it whole (healthy actuators: a wrong fault estimate must not hide a command that
+healthy motors turn into wheel spin).  Per sample:
+
+1. the MMFTCS's command u_m predicts inside the envelope: it goes out;
+2. otherwise the nominal command u_n is solved (one more QP; only then);
+3. u_n predicts inside: the command nearest u_m on the segment from u_n to u_m that keeps the
+   envelope goes out, ``u_n + theta (u_m - u_n)`` with the largest such theta (exact: the
+   prediction is affine in the command);
+4. neither predicts inside: the one that leaves it less (relative excess over the limits) goes out;
+   if that is u_n, the command that leaves it least on the segment (an 11-point search), counted
+   as a fallback.
+
+Every convex combination of u_n and u_m keeps the hard limits both keep (angle, rate, torque), so
+the supervisor never makes a command the actuators cannot take.  A step where the nominal QP fails
+falls back to u_n as the bank gives it (the LQR law, clipped), still counted, never raised.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+SEARCH_POINTS = 11
+"""Points of the segment searched where neither end keeps the envelope."""
+
+
+@dataclass(frozen=True)
+class SupervisorConfig:
+    enabled: bool = True
+    """Check every command (the MMFTCS's); False: the MMFTCS's command always goes out."""
+    tolerance: float = 0.02
+    """Relative excess over a limit still counted as inside (the prediction is a linearised model's):
+    0.02 is 2 % of each limit."""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.enabled, bool):
+            raise ValueError(f"SupervisorConfig.enabled = {self.enabled!r} is not allowed: must be true or false")
+        t = self.tolerance
+        if not (isinstance(t, (int, float)) and np.isfinite(t) and 0.0 <= t <= 1.0):
+            raise ValueError(f"SupervisorConfig.tolerance = {t!r} is not allowed: must be in [0, 1]")
+
+
+@dataclass(frozen=True)
+class Decision:
+    u: np.ndarray
+    active: bool
+    """The MMFTCS's command was replaced."""
+    theta: float
+    """The share of the MMFTCS's command in what went out (1: it went out as it was)."""
+    fallback: bool
+    """Neither command kept the envelope and the nominal one left it less."""
+    excess: float
+    """The predicted relative excess of what went out (<= 0 inside)."""
+
+
+def held_prediction(Phi, B_xi, g, xi0, S, sigma, delta, rho: int):
+    """The predicted states x(k+1..k+rho) as ``a[j] + M[j] u`` for a command u held over the
+    horizon, delivered as ``sigma u + delta``: (a (rho, 8), M (rho, 8, 6))."""
+    Bs = B_xi * sigma[None, :]
+    Ss = S * sigma[None, :]
+    c = B_xi @ delta + g
+    sd = S @ delta
+    a = np.empty((rho, 8))
+    M = np.empty((rho, 8, 6))
+    xi = np.asarray(xi0, dtype=float)
+    Mx = np.zeros((8, 6))
+    for j in range(rho):
+        xi = Phi @ xi + c
+        Mx = Phi @ Mx + Bs
+        a[j] = xi + sd
+        M[j] = Mx + Ss
+    return a, M
+
+
+def _excess(X, lims):
+    """The largest relative excess over the limits of predictions X (..., 8) (<= 0 inside)."""
+    return float(((np.abs(X) - lims) / lims).max())
+
+
+def supervise(u_m, nominal, a, M, lims, cfg: SupervisorConfig) -> Decision:
+    """The decision of the module docstring.  ``nominal``: a callable giving u_n (called only when
+    u_m leaves the envelope); ``a`` (H, rho, 8), ``M`` (H, rho, 8, 6): :func:`held_prediction` under
+    each of H beliefs of what the actuators deliver (the controller's, and healthy actuators): a
+    command is judged by its worst prediction, so that a wrong fault estimate cannot hide a command
+    the healthy actuators would turn into wheel spin; ``lims`` (8): the limits, SI (an infinite one
+    never binds)."""
+    u_m = np.asarray(u_m, dtype=float)
+    lims = np.asarray(lims, dtype=float)
+    tol = cfg.tolerance
+    x_m = a + M @ u_m
+    e_m = _excess(x_m, lims)
+    if e_m <= tol:
+        return Decision(u=u_m, active=False, theta=1.0, fallback=False, excess=e_m)
+    u_n = np.asarray(nominal(), dtype=float)
+    x_n = a + M @ u_n
+    e_n = _excess(x_n, lims)
+    if e_n <= tol:
+        d = M @ (u_m - u_n)                      # the predicted change from u_n to u_m
+        lim = lims * (1.0 + tol)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            up = np.where(d > 0.0, (lim - x_n) / d, np.inf)
+            dn = np.where(d < 0.0, (-lim - x_n) / d, np.inf)
+        theta = float(np.clip(min(up.min(), dn.min()), 0.0, 1.0))
+        u = u_n + theta * (u_m - u_n)
+        return Decision(u=u, active=True, theta=theta, fallback=False, excess=_excess(a + M @ u, lims))
+    if e_m <= e_n:
+        return Decision(u=u_m, active=False, theta=1.0, fallback=False, excess=e_m)
+    thetas = np.linspace(0.0, 1.0, SEARCH_POINTS)
+    U = u_n[None, :] + thetas[:, None] * (u_m - u_n)[None, :]
+    X = a[None] + np.einsum("hjkl,tl->thjk", M, U)
+    ex = ((np.abs(X) - lims) / lims).reshape(len(thetas), -1).max(axis=1)
+    best = int(np.flatnonzero(ex <= ex.min() + 1e-12).max())
+    return Decision(u=U[best], active=True, theta=float(thetas[best]), fallback=True, excess=float(ex[best]))
