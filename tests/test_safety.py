@@ -1,0 +1,206 @@
+"""The safety floor: the envelope's limits, the envelope in the QPs, the supervisor, and the floor
+on a slippery road (docs/safety.md)."""
+
+import math
+
+import numpy as np
+import pytest
+
+import mmftc
+from mmftc.cli import main
+from mmftc.control.bank import BankConfig, ControllerBank
+from mmftc.control.base import Observation
+from mmftc.control.envelope import EnvelopeConfig, peak_slips, violation
+from mmftc.control.lqr_mpc import MPCConfig
+from mmftc.control.supervisor import SupervisorConfig, held_prediction, supervise
+from mmftc.params import G, vehicle_preset
+from mmftc.vehicle.tyre import peak_slip
+
+VEH = vehicle_preset()
+
+
+# --- the limits --------------------------------------------------------------------------------
+def test_limits_are_the_envelope_of_the_docs():
+    """gamma_lim = mu g / v exactly; beta_lim as set; the slip limits at most the stable ranges."""
+    env = EnvelopeConfig()
+    for mu, v in [(1.0, 20.0), (0.3, 15.0), (0.6, 25.0)]:
+        lim = env.limits(VEH, mu, v)
+        assert lim[1] == pytest.approx(mu * G / v, rel=1e-12)
+        assert lim[0] == pytest.approx(math.radians(4.0))
+        assert lim[2] <= VEH.stability.slip_angle_front and lim[3] <= VEH.stability.slip_angle_rear
+        assert np.all(lim[4:] == pytest.approx(min(0.9 * VEH.stability.slip_ratio, 0.5 * peak_slips(VEH, mu)[1])))
+    off = EnvelopeConfig(enabled=False).limits(VEH, 0.3, 20.0)
+    assert np.isinf(off[:2]).all() and off[4] == VEH.stability.slip_ratio
+    assert EnvelopeConfig(yaw_rate_margin=0.8).limits(VEH, 0.5, 10.0)[1] == pytest.approx(0.8 * 0.5 * G / 10.0)
+
+
+def test_peak_slips_are_the_magic_formulas_peak():
+    """The numerical peak equals the tyre's analytic peak slip at the same load (to the grid)."""
+    fz = float(np.mean(VEH.body.static_loads()))
+    a, k = peak_slips(VEH, 1.0)
+    assert a == pytest.approx(float(peak_slip(VEH.tyre.lateral, fz)), rel=2e-3)
+    assert k == pytest.approx(float(peak_slip(VEH.tyre.longitudinal, fz)), rel=2e-3)
+    # in mmftc's tyre the road's mu scales peak and stiffness alike: the peak slip does not move
+    assert peak_slips(VEH, 0.3)[0] == pytest.approx(a, rel=2e-3)
+
+
+@pytest.mark.parametrize("field,value", [("beta_lim_deg", -1.0), ("beta_lim_deg", float("nan")),
+                                         ("beta_lim_deg", 31.0), ("yaw_rate_margin", 0.0),
+                                         ("kappa_fraction", 1.5), ("alpha_fraction", float("inf"))])
+def test_bad_envelope_values_name_the_field(field, value):
+    with pytest.raises(ValueError, match=f"EnvelopeConfig.{field} = .* is not allowed"):
+        EnvelopeConfig(**{field: value})
+
+
+@pytest.mark.parametrize("setting", ["beta_lim_deg=-1", "beta_lim_deg=nan", "beta_lim_deg=45",
+                                     "yaw_rate_margin=0", "supervisor_tolerance=-0.1"])
+def test_bad_envelope_parameter_on_the_command_line_is_exit_2(setting, tmp_path, capsys):
+    assert main(["run", "step-steer-20", "--controller", "mmftcs", "--set", setting,
+                 "--out", str(tmp_path / "o"), "-q"]) == 2
+    err = capsys.readouterr().err
+    name = setting.split("=")[0]
+    assert name in err and "allowed" in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+def test_violation_is_the_relative_excess():
+    lims = np.array([1.0, 2.0, 1, 1, 1, 1, 1, 1])
+    X = np.zeros((2, 8))
+    X[1, 1] = -3.0
+    assert violation(X, lims) == pytest.approx(0.5)
+    assert violation(np.zeros((2, 8)), lims) == pytest.approx(-1.0)
+
+
+# --- the envelope in the QPs -------------------------------------------------------------------
+def _spinning_obs(v=20.0, mu=0.3):
+    """A yaw rate far above mu g / v asked for by the reference: without the envelope the LQR-MPC
+    would follow it."""
+    x = np.zeros(8)
+    x[1] = 0.9 * mu * G / v
+    ref = np.zeros(8)
+    ref[1] = 3.0 * mu * G / v
+    return Observation(k=5, t=0.25, x=x, ref=ref, v=v, v_ref=v, delta_driver=0.0, mu=mu, u_prev=np.zeros(6),
+                       ax=0.0, ay=0.0, mode_signal=8)
+
+
+def _predicted_gamma(bank, ctx, u):
+    a, M = held_prediction(ctx.model.Phi, ctx.model.B_xi, ctx.model.g, ctx.xi0, bank.S, np.ones(6), np.zeros(6), 1)
+    return float((a + M @ u)[0, 1])
+
+
+@pytest.mark.parametrize("method", ["reference", "condensed", "riccati"])
+def test_every_solve_path_holds_the_yaw_rate_limit(method):
+    """One step of the nominal mode at a reference three times mu g / v: with the envelope the first
+    predicted yaw rate stays at the limit (soft, so to a small slack), without it the QP follows
+    the reference past it; the three solve paths agree."""
+    obs = _spinning_obs()
+    out = {}
+    for on in (True, False):
+        mpc = MPCConfig(horizon=2, envelope=EnvelopeConfig(enabled=on))
+        cfg = BankConfig(mpc=mpc, compiled=method != "reference",
+                         qp_method="condensed" if method == "reference" else method)
+        bank = ControllerBank(VEH, 0.05, cfg)
+        ctx = bank.prepare(obs)
+        u = bank.solve(ctx, [8], np.zeros(6))[8].u
+        out[on] = _predicted_gamma(bank, ctx, u)
+    lim = 0.3 * G / 20.0
+    assert out[True] <= lim * 1.01
+    assert out[False] > lim * 1.05
+
+
+def test_the_three_paths_give_one_command_when_the_envelope_binds():
+    obs = _spinning_obs(v=15.0, mu=0.5)
+    us = []
+    for compiled, method in [(False, "condensed"), (True, "condensed"), (True, "riccati")]:
+        bank = ControllerBank(VEH, 0.05, BankConfig(mpc=MPCConfig(horizon=3), compiled=compiled, qp_method=method))
+        ctx = bank.prepare(obs)
+        res = bank.solve(ctx, range(1, 9), np.zeros(6))
+        us.append(np.array([res[m].u for m in range(1, 9)]))
+    np.testing.assert_allclose(us[1], us[0], atol=1e-7 * np.abs(us[0]).max())
+    np.testing.assert_allclose(us[2], us[0], atol=1e-7 * np.abs(us[0]).max())
+
+
+# --- the supervisor ----------------------------------------------------------------------------
+def _toy(a_val=0.0):
+    """x(k+1) = a + u (one sample, the first state only; the other states have wide limits)."""
+    a = np.zeros((1, 1, 8))
+    a[0, 0, 0] = a_val
+    M = np.zeros((1, 1, 8, 6))
+    M[0, 0, 0, 0] = 1.0
+    lims = np.full(8, 100.0)
+    lims[0] = 1.0
+    return a, M, lims
+
+
+def test_supervisor_passes_a_command_inside_without_solving_the_nominal():
+    a, M, lims = _toy()
+    called = []
+    d = supervise(np.r_[0.5, np.zeros(5)], lambda: called.append(1) or np.zeros(6), a, M, lims, SupervisorConfig())
+    assert not d.active and d.theta == 1.0 and not called
+
+
+def test_supervisor_takes_the_nearest_safe_command_on_the_segment():
+    """u_m predicts 3, u_n 0, the limit 1 (tolerance 0): theta = 1/3 exactly."""
+    a, M, lims = _toy()
+    d = supervise(np.r_[3.0, np.zeros(5)], lambda: np.zeros(6), a, M, lims, SupervisorConfig(tolerance=0.0))
+    assert d.active and not d.fallback
+    assert d.theta == pytest.approx(1.0 / 3.0) and d.u[0] == pytest.approx(1.0)
+
+
+def test_supervisor_keeps_the_less_violating_when_neither_is_safe():
+    a, M, lims = _toy(a_val=2.0)              # the state is already beyond the limit
+    # u_m brings it back more than u_n: u_m goes out, no intervention
+    d = supervise(np.r_[-0.8, np.zeros(5)], lambda: np.r_[-0.2, np.zeros(5)], a, M, lims, SupervisorConfig(tolerance=0.0))
+    assert not d.active and d.u[0] == -0.8
+    # u_m pushes further: the least violating point of the segment (here u_n itself), a fallback
+    d = supervise(np.r_[1.0, np.zeros(5)], lambda: np.r_[-0.5, np.zeros(5)], a, M, lims, SupervisorConfig(tolerance=0.0))
+    assert d.active and d.fallback and d.theta == 0.0 and d.u[0] == -0.5
+
+
+def test_supervisor_judges_a_command_by_its_worst_belief():
+    """Under the controller's belief (sigma 0.1 on the first input) the command is inside; delivered
+    whole by healthy actuators it is not: the supervisor steps in."""
+    a, M, lims = _toy()
+    M2 = np.concatenate([M * 0.1, M])
+    a2 = np.concatenate([a, a])
+    d = supervise(np.r_[5.0, np.zeros(5)], lambda: np.zeros(6), a2, M2, lims, SupervisorConfig(tolerance=0.0))
+    assert d.active and d.u[0] == pytest.approx(1.0)
+
+
+def test_held_prediction_is_the_model_stepped():
+    rng = np.random.default_rng(1)
+    Phi, B, g = rng.normal(0, 0.3, (8, 8)), rng.normal(0, 0.1, (8, 6)), rng.normal(0, 0.01, 8)
+    S = np.zeros((8, 6))
+    S[2, 0] = S[3, 1] = 1.0
+    sig, dl, xi0, u = rng.uniform(0, 1, 6), rng.normal(0, 0.1, 6), rng.normal(0, 0.1, 8), rng.normal(0, 1, 6)
+    a, M = held_prediction(Phi, B, g, xi0, S, sig, dl, 3)
+    w = sig * u + dl
+    xi = xi0
+    for j in range(3):
+        xi = Phi @ xi + B @ w + g
+        np.testing.assert_allclose(a[j] + M[j] @ u, xi + S @ w, atol=1e-12)
+
+
+def test_supervisor_parameter_switches_it_off(tmp_path):
+    sc = mmftc.load_scenario("step-steer-20")
+    on = mmftc.make_controller("mmftcs", sc.vehicle, sc.Ts)
+    off = mmftc.make_controller("mmftcs", sc.vehicle, sc.Ts, supervisor=False)
+    assert on.supervisor.enabled and not off.supervisor.enabled
+    assert not mmftc.make_controller("mpc", sc.vehicle, sc.Ts).supervisor.enabled
+
+
+# --- the floor, end to end (a short version of faults-lowmu's fault-free sine) ------------------
+def test_on_snow_the_lqr_mpcs_are_no_worse_than_no_control():
+    """A 1.14 deg sine at 20 m/s on snow (mu 0.3), 4 s: before the envelope and the friction-scaled
+    slip targets the MPC's yaw-rate RMS was 1.6x the passive car's; now every LQR-MPC tracks better
+    than no control, and keeps |gamma| within 1.02 mu g / v."""
+    sc = mmftc.sim.scenario.parse_scenario({
+        "name": "snow-sine", "Ts": 0.05, "duration": 4.0, "vehicle": {"surface": "snow"},
+        "speed": {"initial": 20.0}, "road": {"mu": 0.3},
+        "steer": {"kind": "sine", "angle_deg": 1.14, "frequency": 0.5, "start": 0.5}})
+    rms = {}
+    for name in ("passive", "mpc", "mmftcs"):
+        t = mmftc.simulate(sc, mmftc.make_controller(name, sc.vehicle, sc.Ts))
+        rms[name] = mmftc.compute_metrics(t)["yaw_rate_error_rms"]
+        if name != "passive":
+            assert np.abs(t["gamma"]).max() <= 1.02 * 0.3 * G / 20.0
+    assert rms["mpc"] < rms["passive"] and rms["mmftcs"] < rms["passive"]
