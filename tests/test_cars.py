@@ -118,7 +118,7 @@ def test_front_steer_only_model_has_no_rear_steer_on_either_path():
     assert np.all(Bxi[:, 1] == 0.0) and np.any(Bxi[:, 0] != 0.0)
     if _jit.AVAILABLE:
         out = np.empty((8, 8)), np.empty((8, 6)), np.empty(8), np.empty(8), np.empty(8), np.empty(2)
-        K.linearise(K.pack(veh), x, 20.0, 0.0, 0.0, 1.0, 0.05, False, False, np.zeros(8), *out)
+        K.linearise(K.pack(veh), x, 20.0, 0.0, 0.0, np.ones(4), 0.05, False, False, np.zeros(8), *out)
         mp0 = ModelParams.from_vehicle(veh, mu=1.0)
         Phi0, Bxi0, g0 = linearise_discretise(x, np.zeros(6), 20.0, mp0, 0.05, compiled=False)
         for a, b in ((Phi0, out[0]), (Bxi0, out[1]), (g0, out[2])):

@@ -182,7 +182,7 @@ def test_linearise_kernel_equals_linearise_discretise(secant, imu):
         mp = ModelParams.from_vehicle(veh, mu=o.mu, Fz=fz, x_operating=o.x if secant else None)
         Phi, Bxi, g = linearise_discretise(o.x, np.zeros(6), o.v, mp, 0.05, compiled=False)
         out = np.empty((8, 8)), np.empty((8, 6)), np.empty(8), np.empty(8), np.empty(8), np.empty(2)
-        K.linearise(p, o.x, o.v, o.ax, o.ay, o.mu, 0.05, imu, secant, o.ref, *out)
+        K.linearise(p, o.x, o.v, o.ax, o.ay, np.full(4, o.mu), 0.05, imu, secant, o.ref, *out)
         for a, b in ((Phi, out[0]), (Bxi, out[1]), (g, out[2])):
             np.testing.assert_allclose(b, a, rtol=1e-11, atol=1e-13 * np.abs(a).max())
 

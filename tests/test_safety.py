@@ -204,3 +204,84 @@ def test_on_snow_the_lqr_mpcs_are_no_worse_than_no_control():
         if name != "passive":
             assert np.abs(t["gamma"]).max() <= 1.02 * 0.3 * G / 20.0
     assert rms["mpc"] < rms["passive"] and rms["mmftcs"] < rms["passive"]
+
+
+def test_supervisor_hands_back_over_its_recovery_time():
+    """Both commands inside, the recovery allowing a share of 0.3: 0.3 of the MMFTCS's goes out."""
+    a, M, lims = _toy()
+    d = supervise(np.r_[0.5, np.zeros(5)], lambda: np.r_[0.1, np.zeros(5)], a, M, lims, SupervisorConfig(), 0.3)
+    assert d.active and d.theta == pytest.approx(0.3) and d.u[0] == pytest.approx(0.1 + 0.3 * 0.4)
+    with pytest.raises(ValueError, match="recovery_s"):
+        SupervisorConfig(recovery_s=-1.0)
+
+
+def test_recovery_rises_by_one_sample_over_the_recovery_time():
+    """In a closed loop the share never rises faster than Ts / recovery_s a sample."""
+    sc = mmftc.sim.scenario.parse_scenario({
+        "name": "split", "Ts": 0.05, "duration": 3.0, "speed": {"initial": 20.0},
+        "road": {"mu": 0.3}, "steer": {"kind": "sine", "angle_deg": 2.5, "frequency": 0.7, "start": 0.2},
+        "faults": [{"actuators": ["delta_f"], "kind": "stuck", "start": 1.0}]})
+    t = mmftc.simulate(sc, mmftc.make_controller("mmftcs", sc.vehicle, sc.Ts, supervisor_recovery_s=0.5))
+    th = t["supervisor_theta"]
+    assert np.all(np.diff(th) <= 0.05 / 0.5 + 1e-9)
+
+
+# --- a split-mu road: the control model's tyres per wheel ---------------------------------------
+def _split_obs(compiled_mu=(0.3, 0.9, 0.3, 0.9)):
+    rng = np.random.default_rng(3)
+    x = rng.normal(0, [0.005, 0.05, 0.01, 0.01, 0.02, 0.02, 0.02, 0.02])
+    return Observation(k=5, t=0.25, x=x, ref=np.zeros(8), v=15.0, v_ref=15.0, delta_driver=0.0,
+                       mu=float(np.mean(compiled_mu)), u_prev=np.zeros(6), ax=0.5, ay=2.0, mode_signal=8,
+                       mu_wheels=np.array(compiled_mu))
+
+
+def test_split_mu_linearisation_is_per_wheel_on_both_paths():
+    """The compiled linearisation and the numpy reference agree with per-wheel friction, and the
+    model differs from the mean-friction one (the low side's slip stiffness is the low road's)."""
+    from dataclasses import replace
+    obs = _split_obs()
+    ctx = {}
+    for compiled in (True, False):
+        bank = ControllerBank(VEH, 0.05, BankConfig(compiled=compiled))
+        ctx[compiled] = bank.prepare(obs)
+    np.testing.assert_allclose(ctx[True].model.Phi, ctx[False].model.Phi, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(ctx[True].model.B_xi, ctx[False].model.B_xi, rtol=1e-9, atol=1e-12)
+    mean = ControllerBank(VEH, 0.05, BankConfig(compiled=True)).prepare(replace(obs, mu_wheels=None))
+    assert not np.allclose(mean.model.Phi, ctx[True].model.Phi)
+    # the envelope keeps the mean friction: the grip a split-mu car turns on
+    np.testing.assert_allclose(ctx[True].lims, mean.lims)
+
+
+@pytest.mark.parametrize("bad", [(0.3, 0.9, 0.3), (0.3, 0.9, 0.0, 0.9), (0.3, float("nan"), 0.3, 0.9)])
+def test_bad_wheel_friction_makes_the_observation_unusable(bad):
+    obs = _split_obs()
+    from dataclasses import replace
+    o = replace(obs, mu_wheels=np.array(bad))
+    assert not o.valid and "mu_wheels" in o.problems()
+
+
+def test_split_mu_lane_change_fault_free_keeps_the_wheels_in_the_stable_range():
+    """faults-lowmu's fault-free split-mu ISO 3888-2 lane change at 40 km/h: with the mean friction in
+    the model the MMFTCS's motors oscillated to a slip ratio of 0.54 (mpc 0.026); with the tyres per
+    wheel every LQR-MPC keeps every wheel inside the stable range."""
+    from pathlib import Path
+    sc = mmftc.load_scenario(str(Path(__file__).resolve().parent.parent / "campaigns" / "lowmu"
+                                 / "iso3888-2-40kmh-split-mu.toml"))
+    for name in ("mpc", "mmftcs"):
+        m = mmftc.compute_metrics(mmftc.simulate(sc, mmftc.make_controller(name, sc.vehicle, sc.Ts)))
+        assert m["slip_ratio_max"] < 0.05 and m["slip_ratio_violation_s"] == 0.0
+
+
+def test_reference_sideslip_falls_with_friction_squared():
+    """'friction' (the default): the bicycle's steady-state sideslip times min(1, mu)^2; at mu >= 1
+    the bicycle's exactly."""
+    from mmftc.vehicle.model import ModelParams
+    from mmftc.vehicle.reference import ReferenceConfig, reference
+    for mu in (1.0, 0.6, 0.3):
+        mp = ModelParams.from_vehicle(VEH, mu=mu)
+        bic = reference(0.01, 20.0, 20.0, mu, mp, VEH.body, ReferenceConfig(sideslip="bicycle"), VEH.tyre)
+        fr = reference(0.01, 20.0, 20.0, mu, mp, VEH.body, ReferenceConfig(), VEH.tyre)
+        assert fr[0] == pytest.approx(min(mu, 1.0) ** 2 * bic[0], rel=1e-12)
+        np.testing.assert_array_equal(fr[1:], bic[1:])
+    with pytest.raises(ValueError, match="sideslip"):
+        ReferenceConfig(sideslip="half")

@@ -205,11 +205,14 @@ class ControllerBank:
         ref_path = np.ascontiguousarray(ref_path, dtype=float)
         if ref_path.shape != (rho, 8):
             raise ValueError(f"ref_path has shape {ref_path.shape}, the horizon needs {(rho, 8)}")
+        split = getattr(obs, "mu_wheels", None)
+        mu4 = np.full(4, float(obs.mu)) if split is None else np.ascontiguousarray(split, dtype=float)
+        lims = self.envelope_limits(obs.v, obs.mu)
         if self._lin is not None:
             ref = np.ascontiguousarray(ref_path[-1])
             Phi, Bxi, g = np.empty((8, 8)), np.empty((8, 6)), np.empty(8)
             xi0, xi_ref, steer = np.empty(8), np.empty(8), np.empty(2)
-            self._lin.linearise(self._lin_p, x, float(obs.v), float(obs.ax), float(obs.ay), float(obs.mu),
+            self._lin.linearise(self._lin_p, x, float(obs.v), float(obs.ax), float(obs.ay), mu4,
                                 float(self.Ts), *self._lin_flags, ref, Phi, Bxi, g, xi0, xi_ref, steer)
             if disturbance is not None:
                 d, y = disturbance
@@ -217,12 +220,12 @@ class ControllerBank:
                 xi0 += y
             return StepContext(model=StepModel(Phi=Phi, B_xi=Bxi, g=g, v=float(obs.v)), mp=None, xi0=xi0,
                                xi_ref=xi_ref, ref=ref_path, steer_now=steer,
-                               v=float(obs.v), mu=float(obs.mu), lims=self.envelope_limits(obs.v, obs.mu))
+                               v=float(obs.v), mu=float(obs.mu), lims=lims)
         fz = quasi_static_loads(obs.ax, obs.ay, self.vehicle.body) if self.config.loads_from_imu else None
-        if fz is None and self.config.stiffness == "origin":
+        if fz is None and self.config.stiffness == "origin" and split is None:
             mp = self.static_params(obs.mu)
         else:
-            mp = ModelParams.from_vehicle(self.vehicle, mu=obs.mu, Fz=fz,
+            mp = ModelParams.from_vehicle(self.vehicle, mu=obs.mu if split is None else mu4, Fz=fz,
                                           x_operating=x if self.config.stiffness == "secant" else None)
         m = step_model(x, obs.v, mp, self.Ts, False)
         steer = kinematic_steer(x, obs.v, mp)
@@ -237,7 +240,7 @@ class ControllerBank:
         xi_ref[2] = -ref[0] - mp.lf * ref[1] / v
         xi_ref[3] = -ref[0] + mp.lr * ref[1] / v
         return StepContext(model=m, mp=mp, xi0=xi0, xi_ref=xi_ref, ref=ref_path, steer_now=steer[:2],
-                           v=float(obs.v), mu=float(obs.mu), lims=self.envelope_limits(obs.v, obs.mu))
+                           v=float(obs.v), mu=float(obs.mu), lims=lims)
 
     def solve(self, ctx: StepContext, modes: Iterable[int], delta_hat, magnitudes=None) -> dict[int, MPCResult]:
         """Each named mode's LQR-MPC command.  ``magnitudes``: (sigma, Delta_u), arrays (len(modes), 6)

@@ -139,6 +139,8 @@ class BankControllerState:
     """The offset-free state disturbance estimate (None where ``offset_free`` is off)."""
     u_last: np.ndarray | None = None
     """The last good command, held when an observation cannot be used (None before the first)."""
+    theta: float = 1.0
+    """The supervisor's last share of the controller's own command (1 without a supervisor)."""
 
 
 class BankController(StatefulController):
@@ -302,13 +304,16 @@ class BankController(StatefulController):
         a1, M1 = held_prediction(m.Phi, m.B_xi, m.g, ctx.xi0, self.bank.S, sig, dl, rho)
         a0, M0 = held_prediction(m.Phi, m.B_xi, m.g, ctx.xi0, self.bank.S, np.ones(6), np.zeros(6), rho)
         a, M = np.stack([a1, a0]), np.stack([M1, M0])
-        lims = self.bank.envelope_limits(ctx.v, ctx.mu) * np.asarray(self.bank.scaling.x_scale)
+        lims = ctx.lims * np.asarray(self.bank.scaling.x_scale)
 
         def nominal():
             r = self.bank.solve(ctx, [NORMAL_MODE], dhat, (np.ones((1, 6)), np.zeros((1, 6))))
             return r[NORMAL_MODE].u
 
-        d = supervise(u, nominal, a, M, lims, self.supervisor)
+        rec_s = self.supervisor.recovery_s
+        theta_max = 1.0 if rec_s <= 0.0 else min(1.0, self._state.theta + self.Ts / rec_s)
+        d = supervise(u, nominal, a, M, lims, self.supervisor, theta_max)
+        self._theta_next = d.theta
         info["supervisor_active"] = 1.0 if d.active else 0.0
         info["supervisor_theta"] = d.theta
         info["supervisor_fallback"] = 1.0 if d.fallback else 0.0
@@ -349,5 +354,6 @@ class BankController(StatefulController):
             info.update({"dist_y_alpha_f": float(dst.y[2]), "dist_y_alpha_r": float(dst.y[3])})
         new = BankControllerState(observer=ost, recognizer=state.recognizer, weights=state.weights,
                                   steer_prev=state.steer_prev, ref_prev=state.ref_prev, disturbance=dst,
-                                  u_last=np.array(u, dtype=float))
+                                  u_last=np.array(u, dtype=float),
+                                  theta=self._theta_next if self.supervisor.enabled else 1.0)
         return u, status, info, new

@@ -61,6 +61,11 @@ class Observation:
     fault_signal: Any = None
     """The true actuator fault now (an ``ActuatorFault``: sigma and Delta_u per actuator).
     Only ``fault-oracle`` reads it."""
+    mu_wheels: Any = None
+    """The road friction at each wheel (fl, fr, rl, rr) where the controller is told it (a split-mu
+    road with ideal sensors): the control model's tyres use it per wheel (the envelope and the
+    reference keep ``mu``, the mean, which is what the car's lateral grip follows); None: ``mu`` at
+    every wheel."""
     noise_scale: tuple[float, float] | None = None
     """What the sensors do to the actuator residuals: the factors (steer, motors) by which a
     recognizer widens its residual scales (None: exact measurements, 1).  Under production sensors
@@ -70,7 +75,7 @@ class Observation:
     def valid(self) -> bool:
         """True when every measured field is finite and within its plausible range
         (:data:`OBSERVATION_LIMITS`): x, ref, v, v_ref, delta_driver, mu, u_prev, ax, ay, t, and
-        noise_scale where given."""
+        mu_wheels and noise_scale where given."""
         return not self.problems(first=True)
 
     def problems(self, first: bool = False) -> list[str]:
@@ -98,6 +103,16 @@ class Observation:
                     ok = False
                 if not ok:
                     bad.append(name)
+                    if first:
+                        return bad
+            if self.mu_wheels is not None:
+                try:
+                    w = np.asarray(self.mu_wheels, dtype=float)
+                    ok = w.shape == (4,) and bool(((w > 0.0) & (w <= OBSERVATION_LIMITS["mu"][1])).all())
+                except (TypeError, ValueError):
+                    ok = False
+                if not ok:
+                    bad.append("mu_wheels")
                     if first:
                         return bad
             if self.noise_scale is not None:

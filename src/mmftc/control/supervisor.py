@@ -19,7 +19,11 @@ healthy motors turn into wheel spin).  Per sample:
    prediction is affine in the command);
 4. neither predicts inside: the one that leaves it less (relative excess over the limits) goes out;
    if that is u_n, the command that leaves it least on the segment (an 11-point search), counted
-   as a fallback.
+   as a fallback (while it recovers, the search stops at the share the recovery allows).
+
+After an intervention u_m's share theta rises back to 1 over ``recovery_s`` (the simplex
+architecture's dwell in the safety controller: a command the one-horizon prediction misjudged does
+not take over again at the next sample); while it recovers, u_n is solved every sample.
 
 Every convex combination of u_n and u_m keeps the hard limits both keep (angle, rate, torque), so
 the supervisor never makes a command the actuators cannot take.  A step where the nominal QP fails
@@ -43,6 +47,11 @@ class SupervisorConfig:
     tolerance: float = 0.02
     """Relative excess over a limit still counted as inside (the prediction is a linearised model's):
     0.02 is 2 % of each limit."""
+    recovery_s: float = 1.0
+    """After the supervisor stepped in, the MMFTCS's share of the command (theta) rises back to 1 over
+    this many seconds, not at once: the simplex architecture's dwell in the safety controller, so that
+    a command the one-horizon prediction misjudges cannot take over again the next sample (0: at
+    once)."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
@@ -50,6 +59,9 @@ class SupervisorConfig:
         t = self.tolerance
         if not (isinstance(t, (int, float)) and np.isfinite(t) and 0.0 <= t <= 1.0):
             raise ValueError(f"SupervisorConfig.tolerance = {t!r} is not allowed: must be in [0, 1]")
+        r = self.recovery_s
+        if not (isinstance(r, (int, float)) and np.isfinite(r) and 0.0 <= r <= 60.0):
+            raise ValueError(f"SupervisorConfig.recovery_s = {r!r} is not allowed: must be in [0, 60]")
 
 
 @dataclass(frozen=True)
@@ -89,35 +101,39 @@ def _excess(X, lims):
     return float(((np.abs(X) - lims) / lims).max())
 
 
-def supervise(u_m, nominal, a, M, lims, cfg: SupervisorConfig) -> Decision:
+def supervise(u_m, nominal, a, M, lims, cfg: SupervisorConfig, theta_max: float = 1.0) -> Decision:
     """The decision of the module docstring.  ``nominal``: a callable giving u_n (called only when
-    u_m leaves the envelope); ``a`` (H, rho, 8), ``M`` (H, rho, 8, 6): :func:`held_prediction` under
-    each of H beliefs of what the actuators deliver (the controller's, and healthy actuators): a
-    command is judged by its worst prediction, so that a wrong fault estimate cannot hide a command
-    the healthy actuators would turn into wheel spin; ``lims`` (8): the limits, SI (an infinite one
-    never binds)."""
+    u_m leaves the envelope, or while ``theta_max`` < 1); ``a`` (H, rho, 8), ``M`` (H, rho, 8, 6):
+    :func:`held_prediction` under each of H beliefs of what the actuators deliver (the controller's,
+    and healthy actuators): a command is judged by its worst prediction, so that a wrong fault
+    estimate cannot hide a command the healthy actuators would turn into wheel spin; ``lims`` (8):
+    the limits, SI (an infinite one never binds); ``theta_max``: the largest share of u_m allowed
+    now (the recovery after an intervention, ``SupervisorConfig.recovery_s``)."""
     u_m = np.asarray(u_m, dtype=float)
     lims = np.asarray(lims, dtype=float)
     tol = cfg.tolerance
     x_m = a + M @ u_m
     e_m = _excess(x_m, lims)
-    if e_m <= tol:
+    if e_m <= tol and theta_max >= 1.0:
         return Decision(u=u_m, active=False, theta=1.0, fallback=False, excess=e_m)
     u_n = np.asarray(nominal(), dtype=float)
     x_n = a + M @ u_n
     e_n = _excess(x_n, lims)
     if e_n <= tol:
-        d = M @ (u_m - u_n)                      # the predicted change from u_n to u_m
-        lim = lims * (1.0 + tol)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            up = np.where(d > 0.0, (lim - x_n) / d, np.inf)
-            dn = np.where(d < 0.0, (-lim - x_n) / d, np.inf)
-        theta = float(np.clip(min(up.min(), dn.min()), 0.0, 1.0))
+        if e_m <= tol:
+            theta = theta_max                     # both inside: every point between them is too
+        else:
+            d = M @ (u_m - u_n)                   # the predicted change from u_n to u_m
+            lim = lims * (1.0 + tol)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                up = np.where(d > 0.0, (lim - x_n) / d, np.inf)
+                dn = np.where(d < 0.0, (-lim - x_n) / d, np.inf)
+            theta = float(np.clip(min(up.min(), dn.min(), theta_max), 0.0, 1.0))
         u = u_n + theta * (u_m - u_n)
-        return Decision(u=u, active=True, theta=theta, fallback=False, excess=_excess(a + M @ u, lims))
-    if e_m <= e_n:
+        return Decision(u=u, active=theta < 1.0, theta=theta, fallback=False, excess=_excess(a + M @ u, lims))
+    if e_m <= e_n and theta_max >= 1.0:
         return Decision(u=u_m, active=False, theta=1.0, fallback=False, excess=e_m)
-    thetas = np.linspace(0.0, 1.0, SEARCH_POINTS)
+    thetas = np.linspace(0.0, min(theta_max, 1.0), SEARCH_POINTS)
     U = u_n[None, :] + thetas[:, None] * (u_m - u_n)[None, :]
     X = a[None] + np.einsum("hjkl,tl->thjk", M, U)
     ex = ((np.abs(X) - lims) / lims).reshape(len(thetas), -1).max(axis=1)

@@ -227,7 +227,7 @@ class VehicleStateEstimator:
         if self._compiled:
             Phi, Bxi, g = np.empty((8, 8)), np.empty((8, 6)), np.empty(8)
             xi0, xir, steer = np.empty(8), np.empty(8), np.empty(2)
-            kernels.linearise(self._p, x, float(v), float(ax), float(ay), self.mu, self.Ts, True, True,
+            kernels.linearise(self._p, x, float(v), float(ax), float(ay), np.full(4, float(self.mu)), self.Ts, True, True,
                               np.zeros(8), Phi, Bxi, g, xi0, xir, steer)
             return Phi, Bxi, g, xi0
         fz = quasi_static_loads(ax, ay, self.body)

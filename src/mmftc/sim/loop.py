@@ -397,6 +397,8 @@ class ClosedLoop:
         ref = _reference(drive, sensed, mp, sc, self.config, mu_c)
         obs = Observation(k=k, t=t, x=sensed.x_m, ref=ref, v=sensed.v_m, v_ref=drive.v_ref,
                           delta_driver=drive.delta_driver, mu=mu_c, u_prev=self.u_cmd_prev.copy(),
+                          mu_wheels=None if self.production is not None or drive.mu4.min() == drive.mu4.max()
+                          else drive.mu4.copy(),
                           ax=sensed.ax_m, ay=sensed.ay_m, mode_signal=mode, fault_signal=fault,
                           noise_scale=None if self.production is None else self.production.sensors.noise_scale)
         self._now = (t, drive, fault, mode, sensed, ref)

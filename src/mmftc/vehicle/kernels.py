@@ -208,7 +208,8 @@ def linearise(p, x, v, ax, ay, mu, Ts, use_imu, secant, ref, Phi_out, Bxi_out, g
     """What ``ControllerBank.prepare`` computes on the reference path, in one call: the tyre
     stiffnesses (``ModelParams.from_vehicle``: secant or origin, at the quasi-static or static
     loads), the step model (``model.linearise_discretise`` at u = 0: Phi, B_xi, g), the steer in
-    force (``model.kinematic_steer``) and the steer-free state and reference."""
+    force (``model.kinematic_steer``) and the steer-free state and reference.  ``mu`` (4): the road
+    friction at each wheel."""
     m, Iz, lf, lr, track, r, J = p[P_M], p[P_IZ], p[P_LF], p[P_LR], p[P_TRACK], p[P_R], p[P_J]
     L = p[P_L]
     rear = p[P_REAR_STEER]
@@ -220,18 +221,18 @@ def linearise(p, x, v, ax, ay, mu, Ts, use_imu, secant, ref, Phi_out, Bxi_out, g
     else:
         for i in range(4):
             fz[i] = p[P_FZ + i]
-    mu_lat = mu * p[O_LAT + MF_D] / p[P_TYRE_MU]
     cy = np.empty(4)
     ck = np.empty(4)
     trr = np.empty(4)
     for i in range(4):
         a = x[2] if i < 2 else x[3]
+        mu_lat = mu[i] * p[O_LAT + MF_D] / p[P_TYRE_MU]
         if secant:
             cy[i] = mf_secant_stiffness(p, O_LAT, a, fz[i], mu_lat)
-            ck[i] = mf_secant_stiffness(p, O_LON, x[4 + i], fz[i], mu)
+            ck[i] = mf_secant_stiffness(p, O_LON, x[4 + i], fz[i], mu[i])
         else:
             cy[i] = mf_origin_stiffness(p, O_LAT, fz[i], mu_lat)
-            ck[i] = mf_origin_stiffness(p, O_LON, fz[i], mu)
+            ck[i] = mf_origin_stiffness(p, O_LON, fz[i], mu[i])
         trr[i] = r * p[P_FRR] * fz[i]
     c_af = cy[0] + cy[1]
     c_ar = cy[2] + cy[3]

@@ -93,7 +93,8 @@ class ModelParams:
     def from_vehicle(cls, vehicle: Vehicle, mu: float | None = None, Fz=None,
                      rolling_resistance: bool = True, v_min: float = 2.0,
                      x_operating=None) -> "ModelParams":
-        """Linearised tyre stiffnesses at the loads ``Fz`` (default static) and friction ``mu``.
+        """Linearised tyre stiffnesses at the loads ``Fz`` (default static) and friction ``mu`` (one
+        value, or one per wheel fl, fr, rl, rr: a split-mu road).
 
         With ``x_operating`` (a state [beta, gamma, alpha_f, alpha_r, kappa x4]) the
         stiffnesses are the secants F(x)/x of the Magic Formula at its slip angles and slip
@@ -101,7 +102,8 @@ class ModelParams:
         are the slopes at zero slip.
         """
         b = vehicle.body
-        mu = vehicle.tyre.mu if mu is None else float(mu)
+        mu = vehicle.tyre.mu if mu is None else mu
+        mu = float(mu) if np.ndim(mu) == 0 else np.asarray(mu, dtype=float)   # one, or one per wheel (4)
         fz = np.asarray(b.static_loads() if Fz is None else Fz, dtype=float)
         lat, lon = vehicle.tyre.lateral, vehicle.tyre.longitudinal
         mu_lat = mu * lat.D / vehicle.tyre.mu

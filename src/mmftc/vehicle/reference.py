@@ -6,7 +6,8 @@ v_ref and the road friction mu (docs/model.md, "Reference model"):
     gamma_r  = sat( v delta_d / (L (1 + K v^2)),  c_mu mu g / v )     (linear bicycle, friction bound)
     alpha_fr : the front axle's tyres give m v gamma_r l_r / L         (the force of steady turning)
     alpha_rr : the rear axle's tyres give m v gamma_r l_f / L
-    beta_r   = l_r gamma_r / v - alpha_rr                              (rear kinematics, no rear steer)
+    beta_r   = min(1, mu)^2 (l_r gamma_r / v - alpha_rr)               (rear kinematics, no rear steer;
+                                                                        friction-scaled, ReferenceConfig.sideslip)
     F_x      = m k_v (v_ref - v) + F_aero(v)                           (speed holding)
     kappa_ri = (F_x / 4) / C_ki
 
@@ -14,7 +15,7 @@ K is the understeer gradient of the model's own cornering stiffnesses
 (``ModelParams.understeer_gradient``) unless one is given.  The slip angles come
 from inverting the Magic Formula at the steady-state wheel loads (default), or,
 with ``slip_angles='linear'``, from the cornering stiffnesses of eq. (6) -- then
-beta_r is exactly the steady-state sideslip of the linear bicycle model.
+beta_r is exactly the steady-state sideslip of the linear bicycle model (at mu >= 1, or with sideslip='bicycle').
 """
 
 from __future__ import annotations
@@ -37,8 +38,12 @@ class ReferenceConfig:
 
     friction_margin: float = 0.85
     """c_mu: the yaw-rate bound is c_mu mu g / v."""
-    sideslip: str = "bicycle"
-    """'bicycle' (steady-state sideslip of the bounded reference) or 'zero'."""
+    sideslip: str = "friction"
+    """'friction' (the default): the steady-state sideslip of the bounded reference's bicycle model
+    times min(1, mu)^2, so on dry roads the bicycle's and on a slippery road little: there a steady
+    turn's sideslip is large (a force takes 1/mu times the slip angle in mmftc's tyre), no car builds
+    it in a transient, and following it rotates the car to more sideslip than no control gives
+    (docs/safety.md); 'bicycle': the steady-state sideslip on every road; 'zero'."""
     speed_gain: float = 1.0
     """k_v of the speed-holding longitudinal demand, 1/s."""
     understeer_gradient: float | None = None
@@ -51,8 +56,9 @@ class ReferenceConfig:
     def __post_init__(self) -> None:
         if not (0.0 < self.friction_margin <= 1.0):
             raise ValueError(f"ReferenceConfig.friction_margin = {self.friction_margin!r} is not allowed: must be in (0, 1]")
-        if self.sideslip not in ("bicycle", "zero"):
-            raise ValueError(f"ReferenceConfig.sideslip = {self.sideslip!r} is not allowed: must be 'bicycle' or 'zero'")
+        if self.sideslip not in ("bicycle", "zero", "friction"):
+            raise ValueError(f"ReferenceConfig.sideslip = {self.sideslip!r} is not allowed: must be 'bicycle', "
+                             "'zero' or 'friction'")
         if self.slip_angles not in ("tyre", "linear"):
             raise ValueError(f"ReferenceConfig.slip_angles = {self.slip_angles!r} is not allowed: must be 'tyre' or 'linear'")
         if not (self.speed_gain >= 0.0):
@@ -140,7 +146,12 @@ def reference(delta_d, v, v_ref, mu, mp: ModelParams, body: VehicleParams,
     else:
         a_fr = f_front / mp.C_af
         a_rr = f_rear / mp.C_ar
-    beta_r = mp.lr * gamma_r / v - a_rr if cfg.sideslip == "bicycle" else np.zeros_like(gamma_r)
+    if cfg.sideslip == "zero":
+        beta_r = np.zeros_like(gamma_r)
+    else:
+        beta_r = mp.lr * gamma_r / v - a_rr
+        if cfg.sideslip == "friction":
+            beta_r = beta_r * np.minimum(np.asarray(mu, dtype=float), 1.0) ** 2
     fx = longitudinal_demand(v, v_ref, body, cfg.speed_gain)
     out = np.empty(np.broadcast_shapes(delta_d.shape, v.shape) + (8,))
     out[..., 0] = beta_r
