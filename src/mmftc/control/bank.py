@@ -88,6 +88,10 @@ class StepContext:
     lims: np.ndarray | None = None
     """The soft limits on the eight predicted states at this sample, scaled (the envelope at the
     told friction and the speed, ``envelope.py``); None: the bank's static ones."""
+    umax: np.ndarray | None = None
+    """The limits at this sample (12, SI): on the commands (the actuators'), then on what the actuators
+    deliver (the wheel torques at most what the tyres pass on, ``EnvelopeConfig.torque_limits``);
+    None: the actuators' on both."""
 
 
 SIGMA_STEP = 0.05
@@ -139,6 +143,7 @@ class ControllerBank:
         self._k.update(lims6=np.ascontiguousarray(stable / k0["sx"][2:]), slack_q=float(self.config.mpc.slack_quadratic),
                        slack_l=float(self.config.mpc.slack_linear))
         self._lims_cache: dict[tuple, np.ndarray] = {}
+        self._umax = np.asarray(vehicle.limits.u_max, dtype=float)
         self.envelope_handovers = 0
         """'riccati': the modes of the last solve handed to the condensed QP because their beta or
         gamma left the envelope (the active set holds the slip limits only)."""
@@ -208,6 +213,8 @@ class ControllerBank:
         split = getattr(obs, "mu_wheels", None)
         mu4 = np.full(4, float(obs.mu)) if split is None else np.ascontiguousarray(split, dtype=float)
         lims = self.envelope_limits(obs.v, obs.mu)
+        umax = np.r_[self._umax, self._umax]
+        umax[8:] = self.config.mpc.envelope.torque_limits(self.vehicle, obs.ax, obs.ay, mu4)
         if self._lin is not None:
             ref = np.ascontiguousarray(ref_path[-1])
             Phi, Bxi, g = np.empty((8, 8)), np.empty((8, 6)), np.empty(8)
@@ -220,7 +227,7 @@ class ControllerBank:
                 xi0 += y
             return StepContext(model=StepModel(Phi=Phi, B_xi=Bxi, g=g, v=float(obs.v)), mp=None, xi0=xi0,
                                xi_ref=xi_ref, ref=ref_path, steer_now=steer,
-                               v=float(obs.v), mu=float(obs.mu), lims=lims)
+                               v=float(obs.v), mu=float(obs.mu), lims=lims, umax=umax)
         fz = quasi_static_loads(obs.ax, obs.ay, self.vehicle.body) if self.config.loads_from_imu else None
         if fz is None and self.config.stiffness == "origin" and split is None:
             mp = self.static_params(obs.mu)
@@ -240,7 +247,7 @@ class ControllerBank:
         xi_ref[2] = -ref[0] - mp.lf * ref[1] / v
         xi_ref[3] = -ref[0] + mp.lr * ref[1] / v
         return StepContext(model=m, mp=mp, xi0=xi0, xi_ref=xi_ref, ref=ref_path, steer_now=steer[:2],
-                           v=float(obs.v), mu=float(obs.mu), lims=lims)
+                           v=float(obs.v), mu=float(obs.mu), lims=lims, umax=umax)
 
     def solve(self, ctx: StepContext, modes: Iterable[int], delta_hat, magnitudes=None) -> dict[int, MPCResult]:
         """Each named mode's LQR-MPC command.  ``magnitudes``: (sigma, Delta_u), arrays (len(modes), 6)
@@ -257,7 +264,7 @@ class ControllerBank:
             out[n] = self.controllers[n].solve(ctx.model, d, ctx.xi0, ctx.ref, ctx.xi_ref,
                                                ctx.steer_now, delta_hat, pred, mag,
                                                None if ctx.lims is None else ctx.lims * self.scaling.x_scale,
-                                               round(ctx.mu, 3))
+                                               round(ctx.mu, 3), ctx.umax)
         return out
 
     def _solve_compiled(self, ctx: StepContext, modes: list[int], delta_hat, magnitudes) -> dict[int, MPCResult]:
@@ -324,9 +331,14 @@ class ControllerBank:
         self._fast.predict_into(m.Phi, m.B_xi, m.g, ctx.xi0, ws.Ew, ws.e0, ws.Tw, ws.t0, float(self.S[3, 1]))
         self._fast.assemble_all(ws.Ew, ws.e0, ws.Tw, ws.t0, ctx.ref, ctx.xi_ref, ctx.steer_now,
                                 k["sx"], k["su"], QW, self._Fd,
-                                k["umax"], k["step"], self._lims8(ctx), k["slack_q"], k["slack_l"], SIG, DH, PP,
+                                self._umax12(ctx), k["step"], self._lims8(ctx), k["slack_q"], k["slack_l"], SIG, DH, PP,
                                 ws.H, ws.F, ws.A, ws.BHI, ws.BLO, ws.ZU, ws.LO, ws.HI, ws.FEAS, ws.L, ws.y)
         return ws
+
+    def _umax12(self, ctx: StepContext) -> np.ndarray:
+        """(12) the limits on the commands and on what is delivered at this sample (the tyres' torque
+        bound), or the actuators' own on both."""
+        return np.r_[self._umax, self._umax] if ctx.umax is None else ctx.umax
 
     def _lims8(self, ctx: StepContext) -> np.ndarray:
         """The scaled soft limits of this sample (the envelope's), or the static ones."""
@@ -357,7 +369,8 @@ class ControllerBank:
         soft = bool(cfg.soft_constraints)
         lims = self._lims8(ctx)
         self.envelope_handovers = 0
-        rws.unconstrained(ctx.model, ctx, k, self._Fd, soft, SIG, DH, PP, QW, float(self.S[3, 1]), lims[2:])
+        rws.unconstrained(ctx.model, ctx, k, self._Fd, soft, SIG, DH, PP, QW, float(self.S[3, 1]), lims[2:],
+                          self._umax12(ctx))
         # the envelope's beta and gamma rows, which the active set does not hold: a mode whose
         # optimum leaves them goes to the condensed QP (the same problem, every row)
         body = (np.abs(rws.YO[:, :, :2]) > lims[:2]).any(axis=(1, 2)) if soft else np.zeros(len(modes), bool)

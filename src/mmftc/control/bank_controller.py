@@ -60,6 +60,9 @@ BANK_PARAMS: tuple[Param, ...] = (
           float, 0.0, 1.0, lo_open=True),
     Param("kappa_margin", _ENV.kappa_margin, "envelope: |kappa| <= this share of the stable slip ratio", float, 0.0,
           1.0, lo_open=True),
+    Param("torque_friction", _ENV.torque_friction, "envelope: each wheel's delivered torque at most this share of "
+          "what its tyre passes on at the friction (the friction ellipse less the cornering force)", float, 0.0, 2.0,
+          lo_open=True),
     Param("slip_weight_mu_power", _MPC.slip_weight_mu_power, "tracking weights of beta and the slip angles times "
           "min(1, mu)^p (0: the paper's on every road)", float, 0.0, 10.0),
     Param("slack_quadratic", _MPC.slack_quadratic, "quadratic weight of the soft-limit slack", float, 0.0, lo_open=True),
@@ -93,10 +96,12 @@ def bank_config(horizon=_MPC.horizon, Q=_MPC.Q, R=_MPC.R, F=_MPC.F, stuck_steer_
                 offset_free=_DIST.enabled, disturbance_gain=_DIST.gain,
                 envelope=_ENV.enabled, beta_lim_deg=_ENV.beta_lim_deg, yaw_rate_margin=_ENV.yaw_rate_margin,
                 alpha_fraction=_ENV.alpha_fraction, kappa_fraction=_ENV.kappa_fraction,
-                kappa_margin=_ENV.kappa_margin, slip_weight_mu_power=_MPC.slip_weight_mu_power) -> BankConfig:
+                kappa_margin=_ENV.kappa_margin, torque_friction=_ENV.torque_friction,
+                slip_weight_mu_power=_MPC.slip_weight_mu_power) -> BankConfig:
     """The :class:`BankConfig` of the bank parameters (:data:`BANK_PARAMS`)."""
     env = replace(_ENV, enabled=envelope, beta_lim_deg=beta_lim_deg, yaw_rate_margin=yaw_rate_margin,
-                  alpha_fraction=alpha_fraction, kappa_fraction=kappa_fraction, kappa_margin=kappa_margin)
+                  alpha_fraction=alpha_fraction, kappa_fraction=kappa_fraction, kappa_margin=kappa_margin,
+                  torque_friction=torque_friction)
     mpc = replace(_MPC, horizon=horizon, Q=Q, R=R, F=F, stuck_steer_yaw=stuck_steer_yaw, soft_constraints=soft_constraints,
                   slack_quadratic=slack_quadratic, slack_linear=slack_linear, speed_step=speed_step, envelope=env,
                   slip_weight_mu_power=slip_weight_mu_power)
@@ -302,8 +307,11 @@ class BankController(StatefulController):
         m = ctx.model
         rho = self.bank.config.mpc.horizon
         a1, M1 = held_prediction(m.Phi, m.B_xi, m.g, ctx.xi0, self.bank.S, sig, dl, rho)
-        a0, M0 = held_prediction(m.Phi, m.B_xi, m.g, ctx.xi0, self.bank.S, np.ones(6), np.zeros(6), rho)
-        a, M = np.stack([a1, a0]), np.stack([M1, M0])
+        if self.supervisor.healthy_check:
+            a0, M0 = held_prediction(m.Phi, m.B_xi, m.g, ctx.xi0, self.bank.S, np.ones(6), np.zeros(6), rho)
+            a, M = np.stack([a1, a0]), np.stack([M1, M0])
+        else:
+            a, M = a1[None], M1[None]
         lims = ctx.lims * np.asarray(self.bank.scaling.x_scale)
 
         def nominal():

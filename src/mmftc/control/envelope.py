@@ -12,7 +12,10 @@ gives each one's source):
   force's peak at that friction, at most the stable slip angle; the rear axle's bound is Beal and
   Gerdes's sideslip bound beta_max = tan(alpha_r,peak) + l_r gamma / v written in slip-angle form;
 * ``|kappa| <= kappa_lim(mu)``: ``kappa_fraction`` of the slip ratio of the longitudinal force's
-  peak at that friction, at most ``kappa_margin`` of the stable slip ratio.
+  peak at that friction, at most ``kappa_margin`` of the stable slip ratio;
+* and on the commands, each wheel's delivered torque at most what its tyre can pass on at the
+  friction (the friction ellipse's longitudinal share left by the cornering force, from the
+  measured accelerations): a hard bound, ``torque_limits``.
 
 The peaks are found on the control model's own tyre (the vehicle's Magic Formula set) at the road
 friction the controller is told.  In mmftc's tyre the road's mu scales the peak force and the slip
@@ -33,6 +36,7 @@ from functools import lru_cache
 import numpy as np
 
 from mmftc.params import G, Vehicle
+from mmftc.vehicle.plant import quasi_static_loads
 from mmftc.vehicle.tyre import magic_formula
 
 BETA_LIM_MAX_DEG = 30.0
@@ -65,6 +69,14 @@ class EnvelopeConfig:
     kappa_margin: float = 0.9
     """Share of the stable slip ratio the QP keeps as its limit (a wheel predicted at the stable
     range's edge has crossed it between samples)."""
+    torque_friction: float = 0.8
+    """Each wheel's torque (what its motor delivers) at most this share of what its tyre can pass on
+    at the friction: r sqrt((mu F_z)^2 - F_y^2) plus its rolling resistance, the loads and lateral
+    forces from the measured accelerations (the friction ellipse; a traction-control limit).  The
+    linear model's slip-ratio prediction does not see a tyre whose grip the cornering force has
+    used up; this bound does.  0.8: the loads and forces are quasi-static estimates (measured on
+    faults-lowmu's split-mu lane change with the front steer dead: 1.0 let a wheel reach a slip
+    ratio of 0.12, 0.8 kept it at 0.076; docs/safety.md)."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
@@ -74,6 +86,7 @@ class EnvelopeConfig:
         _check("alpha_fraction", self.alpha_fraction, 0.0, 1.0)
         _check("kappa_fraction", self.kappa_fraction, 0.0, 1.0)
         _check("kappa_margin", self.kappa_margin, 0.0, 1.0)
+        _check("torque_friction", self.torque_friction, 0.0, 2.0)
 
     def limits(self, vehicle: Vehicle, mu: float, v: float) -> np.ndarray:
         """(8,) the limits on |beta|, |gamma|, |alpha_f|, |alpha_r|, |kappa| x4 at friction mu and
@@ -88,6 +101,23 @@ class EnvelopeConfig:
         a_r = min(st.slip_angle_rear, self.alpha_fraction * a_pk)
         kap = min(self.kappa_margin * st.slip_ratio, self.kappa_fraction * k_pk)
         return np.r_[math.radians(self.beta_lim_deg), gam, a_f, a_r, np.full(4, kap)]
+
+
+    def torque_limits(self, vehicle: Vehicle, ax: float, ay: float, mu4) -> np.ndarray:
+        """(4,) the largest wheel torques the tyres pass on at the accelerations (ax, ay) and the
+        wheels' friction mu4 (``torque_friction``; module docstring), at most the motors' limit."""
+        b = vehicle.body
+        tmax = vehicle.limits.torque_max
+        if not self.enabled:
+            return np.full(4, tmax)
+        fz = np.maximum(quasi_static_loads(ax, ay, b), 0.0)
+        fy_axle = b.m * float(ay) * np.array([b.lr, b.lr, b.lf, b.lf]) / (b.lf + b.lr)
+        cap = np.asarray(mu4, dtype=float) * fz
+        pair = np.array([cap[0] + cap[1], cap[0] + cap[1], cap[2] + cap[3], cap[2] + cap[3]])
+        fy = fy_axle * cap / np.maximum(pair, 1.0)        # an axle's tyres share it by their grip
+        fx = np.sqrt(np.maximum(cap * cap - fy * fy, (0.2 * cap) ** 2))
+        t = self.torque_friction * b.r * fx + b.r * b.rolling_resistance * fz
+        return np.minimum(t, tmax)
 
 
 @lru_cache(maxsize=256)

@@ -70,7 +70,8 @@ def assemble_all(Ew, e0, Tw, t0, REF, xi_ref, steer_now,
     scaled inputs, LO, HI (M, 6) the first step's command bounds, FEAS (M) the feasibility of ZU.
     n = n_u + n_slack, m = 2 (rho - 1) + 2 * 8 rho (soft rows) or 2 (rho - 1) without slack;
     lims (8): the soft limits on the eight predicted states, scaled (``envelope.py``), three slacks
-    per sample (``lqr_mpc.SOFT_GROUP``).
+    per sample (``lqr_mpc.SOFT_GROUP``); umax (12): the command limits, then the limits on what the
+    actuators deliver (the wheel torques: what the tyres pass on, ``EnvelopeConfig.torque_limits``).
     """
     rho = e0.shape[0]
     n_u = 6 * rho
@@ -143,8 +144,8 @@ def assemble_all(Ew, e0, Tw, t0, REF, xi_ref, steer_now,
         for j in range(rho):
             for a in range(6):
                 sg = SIG[mo, a]
-                l_ = max(-umax[a], (-umax[a] - dh[a]) / sg)
-                h_ = min(umax[a], (umax[a] - dh[a]) / sg)
+                l_ = max(-umax[a], (-umax[6 + a] - dh[a]) / sg)     # the command's, then the delivered's
+                h_ = min(umax[a], (umax[6 + a] - dh[a]) / sg)
                 if j == 0 and a < 2 and sg >= RATE_MIN_SIGMA:
                     l_ = max(l_, (steer_now[a] - step[a] - dh[a]) / sg)
                     h_ = min(h_, (steer_now[a] + step[a] - dh[a]) / sg)

@@ -361,7 +361,8 @@ class LQRMPC:
         return np.where(self._mask, np.asarray(delta_hat, dtype=float), 0.0)
 
     def solve(self, model: StepModel, design: LQRDesign, xi0, ref, xi_ref, steer_now, delta_hat,
-              prediction: "Prediction | None" = None, magnitudes=None, lims=None, mu: float = 1.0) -> MPCResult:
+              prediction: "Prediction | None" = None, magnitudes=None, lims=None, mu: float = 1.0,
+              umax=None) -> MPCResult:
         """One QP.  ``xi0``: the measured state in steer-free coordinates; ``ref``: R_r, one (8)
         for the whole horizon or one per predicted sample k+1..k+rho (rho, 8); ``xi_ref``: the
         last in xi coordinates (the terminal cost's); ``steer_now``: the steer in force (delta_f, delta_r),
@@ -370,7 +371,9 @@ class LQRMPC:
         ``magnitudes``: (sigma, Delta_u) of the six actuators to use at this sample instead of
         the mode's own sigma and its share of ``delta_hat``.  ``lims``: the soft limits on the
         eight predicted states (SI, ``EnvelopeConfig.limits``); None: the envelope at the tyre set's
-        own friction and the model's speed.  ``mu``: the road friction of the tracking weights."""
+        own friction and the model's speed.  ``mu``: the road friction of the tracking weights.
+        ``umax``: this sample's limits on the commands and on what is delivered (12, SI: the second six
+        the tyres' torque bound); None: the actuators' on both."""
         k = self._k
         rho, n_u, n_slack = k["rho"], k["n_u"], k["n_slack"]
         sx, su = k["sx"], k["su"]
@@ -399,9 +402,10 @@ class LQRMPC:
         f = 2.0 * (np.einsum("jkn,jk->n", QE, c) + PT.T @ tc)
 
         # hard bounds on the scaled commands: command limits, delivered limits, steer rate
-        umax = k["umax"]
-        lo = np.tile(np.maximum(-umax, (-umax - dhat) / sig), rho)
-        hi = np.tile(np.minimum(umax, (umax - dhat) / sig), rho)
+        umax, wmax = (k["umax"], k["umax"]) if umax is None else (np.asarray(umax[:6], dtype=float),
+                                                                   np.asarray(umax[6:], dtype=float))
+        lo = np.tile(np.maximum(-umax, (-wmax - dhat) / sig), rho)
+        hi = np.tile(np.minimum(umax, (wmax - dhat) / sig), rho)
         steer_now = np.asarray(steer_now, dtype=float)[:2]
         rated = sig[:2] >= RATE_MIN_SIGMA
         lo[:2] = np.where(rated, np.maximum(lo[:2], (steer_now - k["step"] - dhat[:2]) / sig[:2]), lo[:2])

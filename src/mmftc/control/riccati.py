@@ -153,7 +153,8 @@ def unconstrained_all(Phi, Bxi, g, xi0, REF, xi_ref, steer_now,
 
     In: Phi (8, 8), Bxi (8, 6), g (8): the step model; xi0 (8); REF (rho, 8): R_r at
     k+1..k+rho; xi_ref (8): the terminal reference in xi coordinates; steer_now (2); the
-    scales, weights and limits; soft: whether the soft limits are on; s_rear: S's delta_r ->
+    scales, weights and limits (umax (12): the commands', then the delivered inputs'); soft: whether the
+    soft limits are on; s_rear: S's delta_r ->
     alpha_r entry (0 in the front-steer-only layout); SIG, DH (M, 6), PP
     (M, 8, 8), QW (M, 8): each mode's sigma, offsets, terminal weight and tracking weights (the
     diagonal of Qy, ``MPCConfig.weights``: a function of sigma, so modes of the same sigma and P
@@ -341,8 +342,8 @@ def unconstrained_all(Phi, Bxi, g, xi0, REF, xi_ref, steer_now,
         for j in range(rho):
             for a in range(6):
                 sg = SIG[mo, a]
-                l_ = max(-umax[a], (-umax[a] - DH[mo, a]) / sg)
-                h_ = min(umax[a], (umax[a] - DH[mo, a]) / sg)
+                l_ = max(-umax[a], (-umax[6 + a] - DH[mo, a]) / sg)     # the command's, then the delivered's
+                h_ = min(umax[a], (umax[6 + a] - DH[mo, a]) / sg)
                 if j == 0 and a < 2 and sg >= RATE_MIN_SIGMA:
                     l_ = max(l_, (steer_now[a] - step[a] - DH[mo, a]) / sg)
                     h_ = min(h_, (steer_now[a] + step[a] - DH[mo, a]) / sg)
@@ -1030,14 +1031,17 @@ class RiccatiWorkspace:
         self._y = [np.zeros((rho, 6)), np.zeros((rho, 2)), np.zeros((rho, 6))]
         self._d = [np.zeros((rho, 6)), np.zeros((rho, 2)), np.zeros((rho, 6))]
 
-    def unconstrained(self, model, ctx, k, Fd, soft, SIG, DH, PP, QW, s_rear: float = 1.0, lims=None) -> None:
+    def unconstrained(self, model, ctx, k, Fd, soft, SIG, DH, PP, QW, s_rear: float = 1.0, lims=None,
+                      umax=None) -> None:
         """:func:`unconstrained_all` for one sample (``k``: the bank's scales and limits; ``QW``
         (M, 8): each mode's tracking weights; ``s_rear``: the steer map's delta_r -> alpha_r entry,
         0 without a rear steer; ``lims``: the soft limits on the six slips, scaled, None the bank's
-        static ones)."""
+        static ones; ``umax``: this sample's limits on the commands and on what the actuators deliver
+        (12, SI), None the actuators' on both)."""
         self._lims = np.ascontiguousarray(k["lims6"] if lims is None else lims, dtype=float)
+        umax = np.ascontiguousarray(np.r_[k["umax"], k["umax"]] if umax is None else umax, dtype=float)
         unconstrained_all(model.Phi, model.B_xi, model.g, ctx.xi0, ctx.ref, ctx.xi_ref, ctx.steer_now,
-                          k["sx"], k["su"], QW, Fd, k["umax"], k["step"], self._lims, soft, float(s_rear),
+                          k["sx"], k["su"], QW, Fd, umax, k["step"], self._lims, soft, float(s_rear),
                           SIG, DH, PP,
                           self.A, self.AqA, self.Bm, self.Gm, self.bv, self.Cv, self.sd, self.LEAD,
                           self.Lst, self.Yst, self.Pst, self.ZU, self.ZX, self.YO, self.BLOu, self.BHIu,

@@ -17,8 +17,8 @@ healthy motors turn into wheel spin).  Per sample:
 3. u_n predicts inside: the command nearest u_m on the segment from u_n to u_m that keeps the
    envelope goes out, ``u_n + theta (u_m - u_n)`` with the largest such theta (exact: the
    prediction is affine in the command);
-4. neither predicts inside: the one that leaves it less (relative excess over the limits) goes out;
-   if that is u_n, the command that leaves it least on the segment (an 11-point search), counted
+4. neither predicts inside: u_m goes out if it leaves the envelope no more than u_n (to the
+   tolerance: two nearly equal commands do not flap); otherwise, the command that leaves it least on the segment (an 11-point search), counted
    as a fallback (while it recovers, the search stops at the share the recovery allows).
 
 After an intervention u_m's share theta rises back to 1 over ``recovery_s`` (the simplex
@@ -47,6 +47,9 @@ class SupervisorConfig:
     tolerance: float = 0.02
     """Relative excess over a limit still counted as inside (the prediction is a linearised model's):
     0.02 is 2 % of each limit."""
+    healthy_check: bool = False
+    """Judge a command also by what healthy actuators would make of it (delivered whole), not only
+    by the controller's belief; False: the belief alone."""
     recovery_s: float = 1.0
     """After the supervisor stepped in, the MMFTCS's share of the command (theta) rises back to 1 over
     this many seconds, not at once: the simplex architecture's dwell in the safety controller, so that
@@ -54,6 +57,9 @@ class SupervisorConfig:
     once)."""
 
     def __post_init__(self) -> None:
+        if not isinstance(self.healthy_check, bool):
+            raise ValueError(f"SupervisorConfig.healthy_check = {self.healthy_check!r} is not allowed: must be "
+                             "true or false")
         if not isinstance(self.enabled, bool):
             raise ValueError(f"SupervisorConfig.enabled = {self.enabled!r} is not allowed: must be true or false")
         t = self.tolerance
@@ -131,7 +137,7 @@ def supervise(u_m, nominal, a, M, lims, cfg: SupervisorConfig, theta_max: float 
             theta = float(np.clip(min(up.min(), dn.min(), theta_max), 0.0, 1.0))
         u = u_n + theta * (u_m - u_n)
         return Decision(u=u, active=theta < 1.0, theta=theta, fallback=False, excess=_excess(a + M @ u, lims))
-    if e_m <= e_n and theta_max >= 1.0:
+    if e_m <= e_n + tol and theta_max >= 1.0:    # no worse than the nominal law (to the tolerance)
         return Decision(u=u_m, active=False, theta=1.0, fallback=False, excess=e_m)
     thetas = np.linspace(0.0, min(theta_max, 1.0), SEARCH_POINTS)
     U = u_n[None, :] + thetas[:, None] * (u_m - u_n)[None, :]
