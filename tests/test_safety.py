@@ -285,3 +285,43 @@ def test_reference_sideslip_falls_with_friction_squared():
         np.testing.assert_array_equal(fr[1:], bic[1:])
     with pytest.raises(ValueError, match="sideslip"):
         ReferenceConfig(sideslip="half")
+
+
+# --- the tyres' torque bound ---------------------------------------------------------------------
+def test_torque_limits_are_the_friction_ellipse_left_by_the_cornering_force():
+    env = EnvelopeConfig()
+    b = VEH.body
+    fz = np.asarray(b.static_loads())
+    t0 = env.torque_limits(VEH, 0.0, 0.0, np.full(4, 0.3))
+    np.testing.assert_allclose(t0, 0.8 * b.r * 0.3 * fz + b.r * b.rolling_resistance * fz)
+    assert np.all(env.torque_limits(VEH, 0.0, 0.0, np.ones(4)) <= VEH.limits.torque_max)
+    # cornering uses grip: the torque the tyres pass on falls; on a split road the grippy side
+    # carries the axle's lateral force by its share of the grip
+    ay = 2.0
+    t1 = env.torque_limits(VEH, 0.0, ay, np.full(4, 0.3))
+    assert np.all(t1 < env.torque_limits(VEH, 0.0, 0.0, np.full(4, 0.3)) + 1e-9)
+    from mmftc.vehicle.plant import quasi_static_loads
+    fzc = quasi_static_loads(0.0, ay, b)
+    fy_front = b.m * ay * b.lr / (b.lf + b.lr) * fzc[0] / (fzc[0] + fzc[1])
+    expect = 0.8 * b.r * np.sqrt((0.3 * fzc[0]) ** 2 - fy_front ** 2) + b.r * b.rolling_resistance * fzc[0]
+    assert t1[0] == pytest.approx(expect, rel=1e-12)
+    assert np.all(EnvelopeConfig(enabled=False).torque_limits(VEH, 0.0, ay, np.full(4, 0.3)) == VEH.limits.torque_max)
+
+
+@pytest.mark.parametrize("compiled,method", [(False, "condensed"), (True, "condensed"), (True, "riccati")])
+def test_a_stuck_offset_beyond_the_tyres_grip_is_cancelled_not_refused(compiled, method):
+    """A rear motor stuck at +298 N·m on mu 0.3, where the tyre passes on about 250 N·m: the stuck
+    mode may command -298 N·m (the motor's command range is its own), and what it delivers stays
+    within what the tyre passes on."""
+    obs = Observation(k=5, t=0.25, x=np.zeros(8), ref=np.zeros(8), v=15.0, v_ref=15.0, delta_driver=0.0,
+                      mu=0.3, u_prev=np.zeros(6), ax=0.0, ay=0.0, mode_signal=4)
+    bank = ControllerBank(VEH, 0.05, BankConfig(compiled=compiled, qp_method=method))
+    ctx = bank.prepare(obs)
+    lim = ctx.umax[8:]
+    assert lim[2] < 298.36
+    dh = np.r_[0.0, 0.0, 0.0, 0.0, 298.36, 0.0]
+    sig, delta = np.ones((1, 6)), dh[None, :]
+    u = bank.solve(ctx, [4], dh, (sig, delta))[4].u
+    delivered = u + dh
+    assert np.all(np.abs(delivered[2:]) <= lim + 1e-6)
+    assert u[4] < -298.36 + lim[2] + 1e-6 and u[4] > -VEH.limits.torque_max

@@ -232,30 +232,31 @@ def cvxpy_bank(bank, ctx, modes=MODES):
     Returns ``solve(ctx, delta_hat) -> {mode: u}``; raises ImportError without cvxpy."""
     import cvxpy as cp
 
+    from mmftc.control.lqr_mpc import SOFT_GROUP
     from mmftc.vehicle.model import S_STEER
 
     cfg = bank.config.mpc
     rho = cfg.horizon
     k0 = bank.controllers[1]._k
     sx, su, q, Fd = k0["sx"], k0["su"], k0["q"], np.diag(cfg.Fm)
-    umax, step, lims = k0["umax"], k0["step"], k0["lims"][:6]
+    step = k0["step"]
     problems = {}
     for mode in modes:
         sig = bank.controllers[mode]._sig
         P = {n: cp.Parameter(shape, name=n) for n, shape in (
             ("Phi", (8, 8)), ("Bw", (8, 6)), ("Sw", (8, 6)), ("c", 8), ("sd", 8), ("xi0", 8), ("ref", (rho, 8)),
-            ("LT", (6, 8)), ("LTr", 6), ("lo", (rho, 6)), ("hi", (rho, 6)))}
+            ("LT", (6, 8)), ("LTr", 6), ("lo", (rho, 6)), ("hi", (rho, 6)), ("lims", 8))}
         U = cp.Variable((rho, 6))
         Xi = cp.Variable((rho + 1, 8))
-        S = cp.Variable((rho, 2), nonneg=True)
+        S = cp.Variable((rho, 3), nonneg=True)
         cost, cons = 0, [Xi[0] == P["xi0"], U >= P["lo"], U <= P["hi"]]
         for j in range(rho):
             cons.append(Xi[j + 1] == P["Phi"] @ Xi[j] + P["Bw"] @ U[j] + P["c"])
             Y = Xi[j + 1] + P["Sw"] @ U[j] + P["sd"]
             cost += cp.sum_squares(cp.multiply(np.sqrt(q), Y - P["ref"][j])) + cp.sum_squares(cp.multiply(np.sqrt(Fd), U[j]))
-            for i in range(6):          # soft limits on alpha_f, alpha_r, kappa x4 (scaled)
-                s_ = S[j, 0 if i < 2 else 1]
-                cons += [Y[2 + i] <= lims[i] + s_, Y[2 + i] >= -lims[i] - s_]
+            for i in range(8):          # soft limits on every predicted state (the envelope, scaled)
+                s_ = S[j, SOFT_GROUP[i]]
+                cons += [Y[i] <= P["lims"][i] + s_, Y[i] >= -P["lims"][i] - s_]
             if j > 0:
                 for a in (0, 1):
                     cons.append(cp.abs(su[a] * (U[j, a] - U[j - 1, a])) <= step[a] / sig[a])
@@ -282,8 +283,10 @@ def cvxpy_bank(bank, ctx, modes=MODES):
             P["ref"].value = ctx.ref / sx
             P["LT"].value = LT
             P["LTr"].value = LT @ (ctx.xi_ref / sx)
-            lo = np.maximum(-umax, (-umax - dh) / sig)
-            hi = np.minimum(umax, (umax - dh) / sig)
+            P["lims"].value = np.minimum(ctx.lims, 1e6)
+            umax, wmax = ctx.umax[:6], ctx.umax[6:]
+            lo = np.maximum(-umax, (-wmax - dh) / sig)
+            hi = np.minimum(umax, (wmax - dh) / sig)
             lo0, hi0 = lo.copy(), hi.copy()
             lo0[:2] = np.maximum(lo0[:2], (ctx.steer_now[:2] - step - dh[:2]) / sig[:2])
             hi0[:2] = np.minimum(hi0[:2], (ctx.steer_now[:2] + step - dh[:2]) / sig[:2])
