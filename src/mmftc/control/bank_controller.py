@@ -234,7 +234,7 @@ class BankController(StatefulController):
             d[2:] = 0.0
         new = BankControllerState(observer=state.observer, recognizer=state.recognizer, weights=state.weights,
                                   steer_prev=state.steer_prev, ref_prev=r, disturbance=state.disturbance,
-                                  u_last=state.u_last)
+                                  u_last=state.u_last, theta=state.theta)
         return new, r[None, :] + self._preview_steps * d[None, :]
 
     def recognise(self, state: BankControllerState, obs: Observation, ost: ObserverState | None):

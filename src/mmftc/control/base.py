@@ -108,7 +108,7 @@ class Observation:
             if self.mu_wheels is not None:
                 try:
                     w = np.asarray(self.mu_wheels, dtype=float)
-                    ok = w.shape == (4,) and bool(((w > 0.0) & (w <= OBSERVATION_LIMITS["mu"][1])).all())
+                    ok = w.shape == (4,) and bool(((w > 0.0) & (w <= OBSERVATION_LIMITS["mu_wheels"][1])).all())
                 except (TypeError, ValueError):
                     ok = False
                 if not ok:
@@ -160,11 +160,13 @@ OBSERVATION_LIMITS: dict[str, Any] = {
     "ay": (-50.0, 50.0),
     "t": (0.0, 1e9),
     "noise_scale": (0.01, 100.0),
+    "mu_wheels": (0.0, 1.5),
 }
 """The plausible range of every measured field of an :class:`Observation` (SI units): for the
 arrays, the largest magnitude of each entry (|beta|, |alpha| <= pi/2 rad, |gamma| <= 10 rad/s,
 |kappa| <= 50; steer commands within pi/2 rad, torques 1e5 N·m); for the scalars, (lowest,
-highest), with mu > 0; ``noise_scale``, when given, two factors in that range.  A value outside,
+highest), with mu > 0; ``noise_scale``, when given, two factors in that range; ``mu_wheels``, when
+given, four frictions in (0, 1.5].  A value outside,
 or not finite, makes the observation not ``valid``."""
 _ARRAY_FIELDS = ("x", "ref", "u_prev")
 _SCALAR_FIELDS = ("v", "v_ref", "delta_driver", "mu", "ax", "ay", "t")

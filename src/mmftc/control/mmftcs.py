@@ -190,7 +190,7 @@ class _Recognising(BankController):
         # the new state from the old one's fields (the step's hot path: no dataclasses.replace)
         new = BankControllerState(observer=state.observer, recognizer=memory, weights=weights,
                                   steer_prev=steer_prev, ref_prev=state.ref_prev, disturbance=state.disturbance,
-                                  u_last=state.u_last)
+                                  u_last=state.u_last, theta=state.theta)
         return new, rec
 
     def blend_weights(self, prev, rec):

@@ -8,9 +8,11 @@ Here the high-performance controller is the MMFTCS, the safety controller its no
 single MPC's law, mode 8 designed for healthy actuators, with the same disturbance estimate), and
 the region the envelope of ``envelope.py``, checked on the one-horizon prediction of the control
 model with the command held and the actuators delivering what the controller believes they do
-(``BankController.believed_delivery``: sigma u + Delta) and, a command judged by the worse of the
-two, delivering it whole (healthy actuators: a wrong fault estimate must not hide a command that
-healthy motors turn into wheel spin).  Per sample:
+(``BankController.believed_delivery``: sigma u + Delta); with ``healthy_check`` also delivering it
+whole (healthy actuators), a command judged by the worse of the two.  That check is off by
+default: it cuts the compensation of every real loss of effectiveness (a weak steer's larger
+command, delivered whole, leaves the envelope), and on faults-offnominal it took the fault cost's
+p90 from 0.57 to 0.90 of mpc's (docs/safety.md).  Per sample:
 
 1. the MMFTCS's command u_m predicts inside the envelope: it goes out;
 2. otherwise the nominal command u_n is solved (one more QP; only then);
