@@ -325,3 +325,9 @@ def test_a_stuck_offset_beyond_the_tyres_grip_is_cancelled_not_refused(compiled,
     delivered = u + dh
     assert np.all(np.abs(delivered[2:]) <= lim + 1e-6)
     assert u[4] < -298.36 + lim[2] + 1e-6 and u[4] > -VEH.limits.torque_max
+
+
+def test_supervisor_without_a_usable_nominal_command_counts_and_does_not_raise():
+    a, M, lims = _toy()
+    d = supervise(np.r_[3.0, np.zeros(5)], lambda: np.full(6, np.nan), a, M, lims, SupervisorConfig())
+    assert d.fallback and d.u[0] == 3.0

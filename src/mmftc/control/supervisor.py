@@ -125,6 +125,9 @@ def supervise(u_m, nominal, a, M, lims, cfg: SupervisorConfig, theta_max: float 
     if e_m <= tol and theta_max >= 1.0:
         return Decision(u=u_m, active=False, theta=1.0, fallback=False, excess=e_m)
     u_n = np.asarray(nominal(), dtype=float)
+    if u_n.shape != u_m.shape or not np.all(np.isfinite(u_n)):
+        # no nominal command to fall back on: the controller's own goes out, counted
+        return Decision(u=u_m, active=False, theta=1.0, fallback=True, excess=e_m)
     x_n = a + M @ u_n
     e_n = _excess(x_n, lims)
     if e_n <= tol:
