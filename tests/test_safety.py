@@ -331,3 +331,26 @@ def test_supervisor_without_a_usable_nominal_command_counts_and_does_not_raise()
     a, M, lims = _toy()
     d = supervise(np.r_[3.0, np.zeros(5)], lambda: np.full(6, np.nan), a, M, lims, SupervisorConfig())
     assert d.fallback and d.u[0] == 3.0
+
+
+def test_wheel_torque_steps_are_bounded_by_the_tyres_grip():
+    """In a closed loop with the MMFTCS no wheel torque command moves by more than what its tyre
+    passes on from one sample to the next (supervisor_torque_step = 1), and without the limit a
+    larger step is possible: the front steer dead in the 40 km/h lane change on dry asphalt, where a
+    wrong belief of stuck motors swung the inner wheels' torques by 1,800 N·m a sample."""
+    from pathlib import Path
+    from mmftc.campaign.spec import _base_scenario
+    d, _ = _base_scenario("iso3888-2-40kmh", Path("."))
+    d["faults"] = [{"actuators": ["delta_f"], "kind": "loss_of_effectiveness", "sigma": 0.0, "start": 2.0}]
+    sc = mmftc.sim.scenario.parse_scenario(d)
+    from mmftc.control.envelope import EnvelopeConfig as E
+    for step in (1.0, 0.0):
+        t = mmftc.simulate(sc, mmftc.make_controller("mmftcs", sc.vehicle, sc.Ts, supervisor_torque_step=step))
+        T = t.matrix([f"u_T_{w}" for w in ("fl", "fr", "rl", "rr")])
+        lim = np.array([E().torque_limits(sc.vehicle, ax, ay, np.ones(4)) for ax, ay in zip(t["ax"], t["ay"])])
+        jump = np.abs(np.diff(T, axis=0)) / lim[1:]
+        if step:
+            assert jump.max() <= 1.0 + 1e-9
+            assert mmftc.compute_metrics(t)["slip_ratio_violation_s"] == 0.0
+        else:
+            assert jump.max() > 1.2

@@ -117,6 +117,8 @@ _BANK_NAMES = frozenset(p.name for p in BANK_PARAMS) - {"preview"}
 _ESTIMATE_COLUMNS = tuple(f"est_{c}_{a}" for a in ACTUATORS for c in ("kind", "sigma", "delta", "stuck", "conf"))
 """The record's columns of a fault estimate: per actuator, its kind, sigma, delta, stuck, confidence."""
 _DHAT_COLUMNS = tuple(f"dhat_{a}" for a in ACTUATORS)
+_TORQUE_ROWS = np.eye(6)[2:]
+"""The supervisor's rows of the four wheel torques in a command."""
 _DIST_COLUMNS = tuple(f"dist_{n}" for n in STATE_NAMES)
 
 
@@ -307,12 +309,18 @@ class BankController(StatefulController):
         m = ctx.model
         rho = self.bank.config.mpc.horizon
         a1, M1 = held_prediction(m.Phi, m.B_xi, m.g, ctx.xi0, self.bank.S, sig, dl, rho)
+        lims = np.tile(ctx.lims * np.asarray(self.bank.scaling.x_scale), rho)
+        rows_a, rows_M, rows_l = [a1.reshape(-1)], [M1.reshape(-1, 6)], [lims]
         if self.supervisor.healthy_check:
             a0, M0 = held_prediction(m.Phi, m.B_xi, m.g, ctx.xi0, self.bank.S, np.ones(6), np.zeros(6), rho)
-            a, M = np.stack([a1, a0]), np.stack([M1, M0])
-        else:
-            a, M = a1[None], M1[None]
-        lims = ctx.lims * np.asarray(self.bank.scaling.x_scale)
+            rows_a.append(a0.reshape(-1))
+            rows_M.append(M0.reshape(-1, 6))
+            rows_l.append(lims)
+        if ctx.umax is not None:             # the wheel torques as commanded, within the tyres' grip
+            rows_a.append(np.zeros(4))
+            rows_M.append(_TORQUE_ROWS)
+            rows_l.append(ctx.umax[8:])
+        a, M, lims = np.concatenate(rows_a), np.concatenate(rows_M), np.concatenate(rows_l)
 
         def nominal():
             r = self.bank.solve(ctx, [NORMAL_MODE], dhat, (np.ones((1, 6)), np.zeros((1, 6))))
@@ -322,11 +330,23 @@ class BankController(StatefulController):
         theta_max = 1.0 if rec_s <= 0.0 else min(1.0, self._state.theta + self.Ts / rec_s)
         d = supervise(u, nominal, a, M, lims, self.supervisor, theta_max)
         self._theta_next = d.theta
+        out = d.u
+        step = self.supervisor.torque_step
+        if step > 0.0 and ctx.umax is not None:
+            # a wheel torque moves by at most step x what its tyre passes on within a sample: a
+            # reversal beyond the grip spins the wheel before the prediction sees it
+            prev = np.asarray(obs.u_prev, dtype=float)[2:]
+            room = step * ctx.umax[8:]
+            t = np.minimum(np.maximum(out[2:], prev - room), prev + room)
+            info["supervisor_torque_step_limited"] = float(np.any(t != out[2:]))
+            if info["supervisor_torque_step_limited"]:
+                out = out.copy()
+                out[2:] = t
         info["supervisor_active"] = 1.0 if d.active else 0.0
         info["supervisor_theta"] = d.theta
         info["supervisor_fallback"] = 1.0 if d.fallback else 0.0
         info["supervisor_excess"] = d.excess
-        return d.u
+        return out
 
     def _step(self, obs: Observation):
         """The step of the module docstring; returns the command, its status, the info and the new

@@ -8,7 +8,12 @@ Here the high-performance controller is the MMFTCS, the safety controller its no
 single MPC's law, mode 8 designed for healthy actuators, with the same disturbance estimate), and
 the region the envelope of ``envelope.py``, checked on the one-horizon prediction of the control
 model with the command held and the actuators delivering what the controller believes they do
-(``BankController.believed_delivery``: sigma u + Delta); with ``healthy_check`` also delivering it
+(``BankController.believed_delivery``: sigma u + Delta), and each wheel's commanded torque within
+what its tyre passes on (``EnvelopeConfig.torque_limits``), as if the motor delivered it whole: the
+wheel spins within a sample, faster than the linear prediction sees, and a wrong belief of a stuck
+motor (an offset the command "cancels") must not let a healthy motor spin its wheel; a real fault's
+compensation stays inside it (a stuck motor's cancelling command and a weak motor's larger one
+stay within the tyre's grip).  With ``healthy_check`` the states are also predicted delivering it
 whole (healthy actuators), a command judged by the worse of the two.  That check is off by
 default: it cuts the compensation of every real loss of effectiveness (a weak steer's larger
 command, delivered whole, leaves the envelope), and on faults-offnominal it took the fault cost's
@@ -52,6 +57,13 @@ class SupervisorConfig:
     healthy_check: bool = False
     """Judge a command also by what healthy actuators would make of it (delivered whole), not only
     by the controller's belief; False: the belief alone."""
+    torque_step: float = 1.0
+    """A wheel torque command moves by at most this share of what its tyre passes on
+    (``EnvelopeConfig.torque_limits``) from one sample to the next, after the decision: a torque
+    reversal beyond the tyre's grip within a sample spins the wheel before the prediction sees it
+    (measured: a wrong belief of stuck motors in a lane change with the front steer dead swung the
+    inner wheels' torques by 1,800 N·m a sample).  A fault's compensation goes through one sample
+    later.  0: no limit."""
     recovery_s: float = 1.0
     """After the supervisor stepped in, the MMFTCS's share of the command (theta) rises back to 1 over
     this many seconds, not at once: the simplex architecture's dwell in the safety controller, so that
@@ -67,6 +79,9 @@ class SupervisorConfig:
         t = self.tolerance
         if not (isinstance(t, (int, float)) and np.isfinite(t) and 0.0 <= t <= 1.0):
             raise ValueError(f"SupervisorConfig.tolerance = {t!r} is not allowed: must be in [0, 1]")
+        ts = self.torque_step
+        if not (isinstance(ts, (int, float)) and np.isfinite(ts) and 0.0 <= ts <= 10.0):
+            raise ValueError(f"SupervisorConfig.torque_step = {ts!r} is not allowed: must be in [0, 10] (0: no limit)")
         r = self.recovery_s
         if not (isinstance(r, (int, float)) and np.isfinite(r) and 0.0 <= r <= 60.0):
             raise ValueError(f"SupervisorConfig.recovery_s = {r!r} is not allowed: must be in [0, 60]")
@@ -105,7 +120,7 @@ def held_prediction(Phi, B_xi, g, xi0, S, sigma, delta, rho: int):
 
 
 def _excess(X, lims):
-    """The largest relative excess over the limits of predictions X (..., 8) (<= 0 inside)."""
+    """The largest relative excess over the limits of predictions X (<= 0 inside)."""
     return float(((np.abs(X) - lims) / lims).max())
 
 
@@ -115,10 +130,14 @@ def supervise(u_m, nominal, a, M, lims, cfg: SupervisorConfig, theta_max: float 
     :func:`held_prediction` under each of H beliefs of what the actuators deliver (the controller's,
     and healthy actuators): a command is judged by its worst prediction, so that a wrong fault
     estimate cannot hide a command the healthy actuators would turn into wheel spin; ``lims`` (8):
-    the limits, SI (an infinite one never binds); ``theta_max``: the largest share of u_m allowed
-    now (the recovery after an intervention, ``SupervisorConfig.recovery_s``)."""
+    the limits, SI (an infinite one never binds), broadcast to ``a``; ``theta_max``: the largest
+    share of u_m allowed now (the recovery after an intervention, ``SupervisorConfig.recovery_s``).
+    Any rows of the form ``a + M u`` with their limits can be given (flattened, a (R,), M (R, 6),
+    lims (R,)): the bank controller adds the wheel torques as commanded (module docstring)."""
     u_m = np.asarray(u_m, dtype=float)
-    lims = np.asarray(lims, dtype=float)
+    a = np.asarray(a, dtype=float)
+    lims = np.broadcast_to(np.asarray(lims, dtype=float), a.shape).reshape(-1)   # one row per limit
+    a, M = a.reshape(-1), np.asarray(M, dtype=float).reshape(-1, u_m.shape[0])
     tol = cfg.tolerance
     x_m = a + M @ u_m
     e_m = _excess(x_m, lims)
@@ -146,7 +165,7 @@ def supervise(u_m, nominal, a, M, lims, cfg: SupervisorConfig, theta_max: float 
         return Decision(u=u_m, active=False, theta=1.0, fallback=False, excess=e_m)
     thetas = np.linspace(0.0, min(theta_max, 1.0), SEARCH_POINTS)
     U = u_n[None, :] + thetas[:, None] * (u_m - u_n)[None, :]
-    X = a[None] + np.einsum("hjkl,tl->thjk", M, U)
-    ex = ((np.abs(X) - lims) / lims).reshape(len(thetas), -1).max(axis=1)
+    X = a[None] + U @ M.T
+    ex = ((np.abs(X) - lims) / lims).max(axis=1)
     best = int(np.flatnonzero(ex <= ex.min() + 1e-12).max())
     return Decision(u=U[best], active=True, theta=float(thetas[best]), fallback=True, excess=float(ex[best]))
