@@ -69,14 +69,15 @@ class EnvelopeConfig:
     kappa_margin: float = 0.9
     """Share of the stable slip ratio the QP keeps as its limit (a wheel predicted at the stable
     range's edge has crossed it between samples)."""
-    torque_friction: float = 0.8
+    torque_friction: float = 0.7
     """Each wheel's torque (what its motor delivers) at most this share of what its tyre can pass on
     at the friction: r sqrt((mu F_z)^2 - F_y^2) plus its rolling resistance, the loads and lateral
     forces from the measured accelerations (the friction ellipse; a traction-control limit).  The
     linear model's slip-ratio prediction does not see a tyre whose grip the cornering force has
-    used up; this bound does.  0.8: the loads and forces are quasi-static estimates (measured on
-    faults-lowmu's split-mu lane change with the front steer dead: 1.0 let a wheel reach a slip
-    ratio of 0.12, 0.8 kept it at 0.076; docs/safety.md)."""
+    used up; this bound does.  0.7: the loads and forces are quasi-static estimates (measured:
+    on faults-lowmu's split-mu lane change with the front steer dead 1.0 let a wheel reach a slip
+    ratio of 0.12 and 0.8 kept it at 0.076; on faults-offnominal's 50 km/h lane change with the
+    front steer stuck 0.8 let one reach 0.113 and 0.7 kept it at 0.045; docs/safety.md)."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
