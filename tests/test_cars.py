@@ -303,7 +303,7 @@ def test_without_the_disturbance_estimate_the_paper_metrics_are_the_earlier_ones
     metrics of tests/golden/paper_80_steps_offset_free_off.json (made by `mmftc paper --controllers
     mmftcs,mpc,hard-switch,oracle,passive --steps 80 --set offset_free=false`; before the
     disturbance estimate and the layouts, the golden file itself; regenerated for the estimator's
-    slope memory and restart, which change the MMFTCS) to 1e-9."""
+    slope memory and restart, and for the safety floor's supervisor, which change the MMFTCS) to 1e-9."""
     import json
     from pathlib import Path
     from mmftc.paper import run_paper

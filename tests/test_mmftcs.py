@@ -82,13 +82,14 @@ def test_mmftcs_short_test1_regression(short_test1):
 
 def test_blending_switches_more_smoothly_than_the_hard_switch():
     """Over Test 2's switches (samples 135, 245, 300) the blend's largest torque step at a switch is
-    well below the hard switch's (docs/paper.md: about 330 against 510 N·m)."""
+    well below the hard switch's (docs/paper.md: about 330 against 510 N·m).  The blend itself, so
+    both without the supervisor, whose torque-step limit bounds the hard switch's steps too."""
     from mmftc.sim.metrics import switching_jumps
     sc = load_scenario("test2")
     sc = type(sc)(spec=sc.spec.model_copy(update={"steps": 320}), vehicle=sc.vehicle, steer=sc.steer,
                   faults=sc.faults, source=sc.source)
-    soft, hard = (switching_jumps(simulate(sc, make_controller(c, sc.vehicle, sc.Ts)))["torque_jump_at_switch_max"]
-                  for c in ("mmftcs", "hard-switch"))
+    soft, hard = (switching_jumps(simulate(sc, make_controller(c, sc.vehicle, sc.Ts, supervisor=False)))
+                  ["torque_jump_at_switch_max"] for c in ("mmftcs", "hard-switch"))
     assert soft < 0.85 * hard
 
 
@@ -125,7 +126,8 @@ def test_a_non_finite_measurement_holds_the_last_command(name):
 def test_paper_metrics_are_unchanged(tmp_path):
     """A guard for speed work: the first 80 samples of both tests give the metrics recorded in
     tests/golden/paper_80_steps.json (made by `mmftc paper --controllers
-    mmftcs,mpc,hard-switch,oracle,passive --steps 80`) to 1e-9, timings aside."""
+    mmftcs,mpc,hard-switch,oracle,passive --steps 80`; regenerated for the safety floor's
+    supervisor, docs/safety.md) to 1e-9, timings aside."""
     from pathlib import Path
     from mmftc.paper import run_paper
     golden = json.loads((Path(__file__).parent / "golden" / "paper_80_steps.json").read_text())

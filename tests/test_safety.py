@@ -293,7 +293,8 @@ def test_torque_limits_are_the_friction_ellipse_left_by_the_cornering_force():
     b = VEH.body
     fz = np.asarray(b.static_loads())
     t0 = env.torque_limits(VEH, 0.0, 0.0, np.full(4, 0.3))
-    np.testing.assert_allclose(t0, 0.8 * b.r * 0.3 * fz + b.r * b.rolling_resistance * fz)
+    c = env.torque_friction
+    np.testing.assert_allclose(t0, c * b.r * 0.3 * fz + b.r * b.rolling_resistance * fz)
     assert np.all(env.torque_limits(VEH, 0.0, 0.0, np.ones(4)) <= VEH.limits.torque_max)
     # cornering uses grip: the torque the tyres pass on falls; on a split road the grippy side
     # carries the axle's lateral force by its share of the grip
@@ -303,7 +304,7 @@ def test_torque_limits_are_the_friction_ellipse_left_by_the_cornering_force():
     from mmftc.vehicle.plant import quasi_static_loads
     fzc = quasi_static_loads(0.0, ay, b)
     fy_front = b.m * ay * b.lr / (b.lf + b.lr) * fzc[0] / (fzc[0] + fzc[1])
-    expect = 0.8 * b.r * np.sqrt((0.3 * fzc[0]) ** 2 - fy_front ** 2) + b.r * b.rolling_resistance * fzc[0]
+    expect = c * b.r * np.sqrt((0.3 * fzc[0]) ** 2 - fy_front ** 2) + b.r * b.rolling_resistance * fzc[0]
     assert t1[0] == pytest.approx(expect, rel=1e-12)
     assert np.all(EnvelopeConfig(enabled=False).torque_limits(VEH, 0.0, ay, np.full(4, 0.3)) == VEH.limits.torque_max)
 
@@ -354,3 +355,35 @@ def test_wheel_torque_steps_are_bounded_by_the_tyres_grip():
             assert mmftc.compute_metrics(t)["slip_ratio_violation_s"] == 0.0
         else:
             assert jump.max() > 1.2
+
+
+def test_the_compiled_check_is_the_supervisors_first_excess():
+    """held_excess (the compiled path's first check) equals supervise's excess of the command held,
+    states and wheel torques, to round-off."""
+    from mmftc.control.supervisor import held_excess
+    rng = np.random.default_rng(7)
+    for s_rear in (1.0, 0.0):
+        Phi, B, g = rng.normal(0, 0.3, (8, 8)), rng.normal(0, 0.1, (8, 6)), rng.normal(0, 0.01, 8)
+        S = np.zeros((8, 6))
+        S[2, 0], S[3, 1] = 1.0, s_rear
+        sig, dl, xi0, u = rng.uniform(0, 1, 6), rng.normal(0, 0.1, 6), rng.normal(0, 0.1, 8), rng.normal(0, 1, 6)
+        lims, tl = rng.uniform(0.05, 0.5, 8), rng.uniform(0.5, 2.0, 4)
+        a, M = held_prediction(Phi, B, g, xi0, S, sig, dl, 3)
+        A = np.concatenate([a.reshape(-1), np.zeros(4)])
+        MM = np.concatenate([M.reshape(-1, 6), np.eye(6)[2:]])
+        L = np.concatenate([np.tile(lims, 3), tl])
+        expect = float(((np.abs(A + MM @ u) - L) / L).max())      # supervise's first excess
+        assert held_excess(Phi, B, g, xi0, s_rear, sig, dl, 3, u, lims, tl) == pytest.approx(expect, abs=1e-12)
+        d = supervise(u, lambda: u, A, MM, L, SupervisorConfig(tolerance=1.0))
+        if expect <= 1.0:
+            assert d.excess == pytest.approx(expect, abs=1e-12)
+
+
+def test_the_compiled_torque_bound_is_the_reference():
+    from mmftc.vehicle import kernels
+    env = EnvelopeConfig()
+    out = np.empty(4)
+    for ax, ay, mu in [(0.0, 0.0, (1, 1, 1, 1)), (1.5, -3.0, (0.3, 0.9, 0.3, 0.9)), (-2.0, 6.0, (0.5,) * 4)]:
+        mu = np.asarray(mu, dtype=float)
+        kernels.torque_limits(kernels.pack(VEH), ax, ay, mu, env.torque_friction, VEH.limits.torque_max, out)
+        np.testing.assert_allclose(out, env.torque_limits(VEH, ax, ay, mu), rtol=1e-12)

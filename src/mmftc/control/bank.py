@@ -144,6 +144,7 @@ class ControllerBank:
                        slack_l=float(self.config.mpc.slack_linear))
         self._lims_cache: dict[tuple, np.ndarray] = {}
         self._umax = np.asarray(vehicle.limits.u_max, dtype=float)
+        self._tq = np.empty(4)
         self.envelope_handovers = 0
         """'riccati': the modes of the last solve handed to the condensed QP because their beta or
         gamma left the envelope (the active set holds the slip limits only)."""
@@ -213,8 +214,14 @@ class ControllerBank:
         split = getattr(obs, "mu_wheels", None)
         mu4 = np.full(4, float(obs.mu)) if split is None else np.ascontiguousarray(split, dtype=float)
         lims = self.envelope_limits(obs.v, obs.mu)
-        umax = np.r_[self._umax, self._umax]
-        umax[8:] = self.config.mpc.envelope.torque_limits(self.vehicle, obs.ax, obs.ay, mu4)
+        umax = np.concatenate((self._umax, self._umax))
+        env = self.config.mpc.envelope
+        if self._lin is not None and env.enabled:
+            self._lin.torque_limits(self._lin_p, float(obs.ax), float(obs.ay), mu4, float(env.torque_friction),
+                                    float(self.vehicle.limits.torque_max), self._tq)
+            umax[8:] = self._tq
+        else:
+            umax[8:] = env.torque_limits(self.vehicle, obs.ax, obs.ay, mu4)
         if self._lin is not None:
             ref = np.ascontiguousarray(ref_path[-1])
             Phi, Bxi, g = np.empty((8, 8)), np.empty((8, 6)), np.empty(8)

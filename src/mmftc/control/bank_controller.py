@@ -32,7 +32,7 @@ from mmftc.control.envelope import BETA_LIM_MAX_DEG
 from mmftc.control.lqr_mpc import MPCConfig
 from mmftc.control.observer import ObserverConfig, ObserverState
 from mmftc.control.registry import Param
-from mmftc.control.supervisor import SupervisorConfig, held_prediction, supervise
+from mmftc.control.supervisor import SupervisorConfig, held_excess, held_prediction, supervise
 from mmftc.faults import MODES, NORMAL_MODE, FaultEstimate
 from mmftc.params import ACTUATORS, STATE_NAMES, Vehicle
 
@@ -178,6 +178,8 @@ class BankController(StatefulController):
         self._lim = (np.asarray(vehicle.limits.u_max, dtype=float), np.asarray(vehicle.limits.rate_max[:2]) * Ts)
         self._steer_lim = tuple((float(self._lim[0][i]), float(self._lim[1][i])) for i in (0, 1))
         """Per steer (front, rear): its angle limit and its rate limit per sample, as floats."""
+        self._x_scale = np.asarray(self.bank.scaling.x_scale, dtype=float)
+        self._s_rear = float(self.bank.S[3, 1])
         self._preview_steps = np.arange(1.0, self.bank.config.mpc.horizon + 1.0)[:, None]
         """j = 1..rho as a column: the reference preview's steps (:meth:`reference_path`)."""
         self.reset()
@@ -308,8 +310,23 @@ class BankController(StatefulController):
                                                                      np.asarray(belief[1], dtype=float))
         m = ctx.model
         rho = self.bank.config.mpc.horizon
+        sx = self._x_scale
+        rec_s = self.supervisor.recovery_s
+        theta_max = 1.0 if rec_s <= 0.0 else min(1.0, self._state.theta + self.Ts / rec_s)
+        if (self.bank._compiled and theta_max >= 1.0 and not self.supervisor.healthy_check
+                and ctx.umax is not None):
+            # the usual sample: the command keeps the envelope, in one compiled check
+            e = held_excess(m.Phi, m.B_xi, m.g, ctx.xi0, self._s_rear, sig, dl, rho, np.asarray(u, dtype=float),
+                            ctx.lims * sx, ctx.umax[8:])
+            if e <= self.supervisor.tolerance:
+                self._theta_next = 1.0
+                info["supervisor_active"] = 0.0
+                info["supervisor_theta"] = 1.0
+                info["supervisor_fallback"] = 0.0
+                info["supervisor_excess"] = float(e)
+                return self._torque_step(u, obs, ctx, info)
         a1, M1 = held_prediction(m.Phi, m.B_xi, m.g, ctx.xi0, self.bank.S, sig, dl, rho)
-        lims = np.tile(ctx.lims * np.asarray(self.bank.scaling.x_scale), rho)
+        lims = np.tile(ctx.lims * sx, rho)
         rows_a, rows_M, rows_l = [a1.reshape(-1)], [M1.reshape(-1, 6)], [lims]
         if self.supervisor.healthy_check:
             a0, M0 = held_prediction(m.Phi, m.B_xi, m.g, ctx.xi0, self.bank.S, np.ones(6), np.zeros(6), rho)
@@ -326,27 +343,36 @@ class BankController(StatefulController):
             r = self.bank.solve(ctx, [NORMAL_MODE], dhat, (np.ones((1, 6)), np.zeros((1, 6))))
             return r[NORMAL_MODE].u
 
-        rec_s = self.supervisor.recovery_s
-        theta_max = 1.0 if rec_s <= 0.0 else min(1.0, self._state.theta + self.Ts / rec_s)
         d = supervise(u, nominal, a, M, lims, self.supervisor, theta_max)
         self._theta_next = d.theta
-        out = d.u
-        step = self.supervisor.torque_step
-        if step > 0.0 and ctx.umax is not None:
-            # a wheel torque moves by at most step x what its tyre passes on within a sample: a
-            # reversal beyond the grip spins the wheel before the prediction sees it
-            prev = np.asarray(obs.u_prev, dtype=float)[2:]
-            room = step * ctx.umax[8:]
-            t = np.minimum(np.maximum(out[2:], prev - room), prev + room)
-            info["supervisor_torque_step_limited"] = float(np.any(t != out[2:]))
-            if info["supervisor_torque_step_limited"]:
-                out = out.copy()
-                out[2:] = t
         info["supervisor_active"] = 1.0 if d.active else 0.0
         info["supervisor_theta"] = d.theta
         info["supervisor_fallback"] = 1.0 if d.fallback else 0.0
         info["supervisor_excess"] = d.excess
-        return out
+        return self._torque_step(d.u, obs, ctx, info)
+
+    def _torque_step(self, u, obs: Observation, ctx, info: dict) -> np.ndarray:
+        """The supervisor's last stage: a wheel torque moves by at most ``torque_step`` x what its
+        tyre passes on within a sample (a reversal beyond the grip spins the wheel before the
+        prediction sees it); ``supervisor_torque_step_limited`` in ``info``."""
+        step = self.supervisor.torque_step
+        limited = False
+        if step > 0.0 and ctx.umax is not None:
+            prev = obs.u_prev
+            out = None
+            for i in range(4):
+                room = step * float(ctx.umax[8 + i])
+                p = float(prev[2 + i])
+                t = float(u[2 + i])
+                c = min(max(t, p - room), p + room)
+                if c != t:
+                    if out is None:
+                        out = np.array(u, dtype=float)
+                    out[2 + i] = c
+            if out is not None:
+                u, limited = out, True
+        info["supervisor_torque_step_limited"] = 1.0 if limited else 0.0
+        return u
 
     def _step(self, obs: Observation):
         """The step of the module docstring; returns the command, its status, the info and the new

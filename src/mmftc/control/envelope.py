@@ -106,7 +106,9 @@ class EnvelopeConfig:
 
     def torque_limits(self, vehicle: Vehicle, ax: float, ay: float, mu4) -> np.ndarray:
         """(4,) the largest wheel torques the tyres pass on at the accelerations (ax, ay) and the
-        wheels' friction mu4 (``torque_friction``; module docstring), at most the motors' limit."""
+        wheels' friction mu4 (``torque_friction``; module docstring), at most the motors' limit.
+        The numpy reference; the bank's compiled path runs ``vehicle.kernels.torque_limits``, the
+        same to round-off (tested)."""
         b = vehicle.body
         tmax = vehicle.limits.torque_max
         if not self.enabled:

@@ -43,6 +43,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mmftc._jit import njit
+
 SEARCH_POINTS = 11
 """Points of the segment searched where neither end keeps the envelope."""
 
@@ -117,6 +119,44 @@ def held_prediction(Phi, B_xi, g, xi0, S, sigma, delta, rho: int):
         a[j] = xi + sd
         M[j] = Mx + Ss
     return a, M
+
+
+@njit(cache=True)
+def held_excess(Phi, Bxi, g, xi0, s_rear, sig, dl, rho, u, lims, tlims):
+    """The relative excess of the command u held over the horizon (the first check of
+    :func:`supervise`, in one compiled call): the predicted states of :func:`held_prediction` (the
+    steer map S with ``s_rear`` its delta_r -> alpha_r entry) against ``lims`` (8), and the four
+    wheel torques of u against ``tlims`` (4); <= 0 inside.  The bank controller's compiled path
+    runs it before anything else, the same number as ``supervise``'s to round-off (tested)."""
+    w = np.empty(6)
+    for a in range(6):
+        w[a] = sig[a] * u[a] + dl[a]
+    xi = xi0.copy()
+    xn = np.empty(8)
+    ex = -np.inf
+    for _ in range(rho):
+        for i in range(8):
+            acc = g[i]
+            for k in range(8):
+                acc += Phi[i, k] * xi[k]
+            for a in range(6):
+                acc += Bxi[i, a] * w[a]
+            xn[i] = acc
+        for i in range(8):
+            xi[i] = xn[i]
+            x = xn[i]
+            if i == 2:
+                x += w[0]
+            elif i == 3:
+                x += s_rear * w[1]
+            e = (abs(x) - lims[i]) / lims[i]
+            if e > ex:
+                ex = e
+    for i in range(4):
+        e = (abs(u[2 + i]) - tlims[i]) / tlims[i]
+        if e > ex:
+            ex = e
+    return ex
 
 
 def _excess(X, lims):

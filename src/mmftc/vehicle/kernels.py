@@ -322,3 +322,26 @@ def axle_slip_angles(p, o, force, fz1, fz2, mu, out):
 __all__ = ["pack", "mf_block", "mf_stiffness_factor", "mf_force", "mf_force_slope", "mf_origin_stiffness",
            "mf_secant_stiffness", "mf_peak_slip", "combined_forces", "wheel_load", "quasi_static_roll_moment",
            "zoh", "linearise", "axle_slip_angles"]
+
+
+# --- the tyres' torque bound (control.envelope.EnvelopeConfig.torque_limits) ------------------
+@njit(cache=True)
+def torque_limits(p, ax, ay, mu, share, tmax, out):
+    """``EnvelopeConfig.torque_limits`` into out (4): each wheel's largest delivered torque, share x
+    r sqrt((mu_i Fz_i)^2 - Fy_i^2) (at least 0.2 mu_i Fz_i of longitudinal force) plus its rolling
+    resistance, at most tmax; the loads quasi-static at (ax, ay), an axle's lateral force
+    m ay l_{r,f} / L shared by its tyres' grip mu_i Fz_i."""
+    rm = quasi_static_roll_moment(p, ay)
+    cap = np.empty(4)
+    fz = np.empty(4)
+    for i in range(4):
+        fz[i] = wheel_load(p, i, ax, ay, rm)
+        cap[i] = mu[i] * fz[i]
+    for i in range(4):
+        front = i < 2
+        fy_axle = p[P_M] * ay * (p[P_LR] if front else p[P_LF]) / p[P_L]
+        pair = cap[0] + cap[1] if front else cap[2] + cap[3]
+        fy = fy_axle * cap[i] / max(pair, 1.0)
+        fx2 = max(cap[i] * cap[i] - fy * fy, (0.2 * cap[i]) ** 2)
+        t = share * p[P_R] * np.sqrt(fx2) + p[P_R] * p[P_FRR] * fz[i]
+        out[i] = min(t, tmax)
