@@ -104,11 +104,11 @@ class EnvelopeConfig:
         return np.r_[math.radians(self.beta_lim_deg), gam, a_f, a_r, np.full(4, kap)]
 
 
-    def torque_limits(self, vehicle: Vehicle, ax: float, ay: float, mu4) -> np.ndarray:
+    def torque_limits(self, vehicle: Vehicle, ax: float, ay: float, mu4, share: float | None = None) -> np.ndarray:
         """(4,) the largest wheel torques the tyres pass on at the accelerations (ax, ay) and the
         wheels' friction mu4 (``torque_friction``; module docstring), at most the motors' limit.
         The numpy reference; the bank's compiled path runs ``vehicle.kernels.torque_limits``, the
-        same to round-off (tested)."""
+        same to round-off (tested).  ``share``: instead of ``torque_friction`` (the supervisor's)."""
         b = vehicle.body
         tmax = vehicle.limits.torque_max
         if not self.enabled:
@@ -119,7 +119,8 @@ class EnvelopeConfig:
         pair = np.array([cap[0] + cap[1], cap[0] + cap[1], cap[2] + cap[3], cap[2] + cap[3]])
         fy = fy_axle * cap / np.maximum(pair, 1.0)        # an axle's tyres share it by their grip
         fx = np.sqrt(np.maximum(cap * cap - fy * fy, (0.2 * cap) ** 2))
-        t = self.torque_friction * b.r * fx + b.r * b.rolling_resistance * fz
+        c = self.torque_friction if share is None else float(share)
+        t = c * b.r * fx + b.r * b.rolling_resistance * fz
         return np.minimum(t, tmax)
 
 

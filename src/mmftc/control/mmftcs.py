@@ -145,6 +145,8 @@ class _Recognising(BankController):
               "still counted as inside", float, 0.0, 1.0),
         Param("supervisor_healthy_check", SupervisorConfig().healthy_check, "supervisor: judge a command also by "
               "what healthy actuators would make of it, not only by the fault estimate", bool),
+        Param("supervisor_torque_share", SupervisorConfig().torque_share, "supervisor: a wheel's commanded torque "
+              "at most this share of what its tyre passes on", float, 0.0, 2.0, lo_open=True),
         Param("supervisor_torque_step", SupervisorConfig().torque_step, "supervisor: a wheel torque command moves "
               "by at most this share of what its tyre passes on per sample (0: no limit)", float, 0.0, 10.0),
         Param("supervisor_recovery_s", SupervisorConfig().recovery_s, "supervisor: after it stepped in, the "
@@ -164,11 +166,13 @@ class _Recognising(BankController):
                  supervisor: bool = True, supervisor_tolerance: float = SupervisorConfig().tolerance,
                  supervisor_recovery_s: float = SupervisorConfig().recovery_s,
                  supervisor_healthy_check: bool = SupervisorConfig().healthy_check,
-                 supervisor_torque_step: float = SupervisorConfig().torque_step, **params):
+                 supervisor_torque_step: float = SupervisorConfig().torque_step,
+                 supervisor_torque_share: float = SupervisorConfig().torque_share, **params):
         self.supervisor = SupervisorConfig(enabled=bool(supervisor), tolerance=float(supervisor_tolerance),
                                            recovery_s=float(supervisor_recovery_s),
                                            healthy_check=bool(supervisor_healthy_check),
-                                           torque_step=float(supervisor_torque_step))
+                                           torque_step=float(supervisor_torque_step),
+                                           torque_share=float(supervisor_torque_share))
         self.recognizer = _recognizer(recognizer, params, vehicle)
         self._scaled: dict[tuple[float, float], Recognizer] = {}
         """Cache: the recognizer with its residual scales widened, per ``Observation.noise_scale``."""

@@ -59,6 +59,12 @@ class SupervisorConfig:
     healthy_check: bool = False
     """Judge a command also by what healthy actuators would make of it (delivered whole), not only
     by the controller's belief; False: the belief alone."""
+    torque_share: float = 0.9
+    """The supervisor's check of each wheel's commanded torque: at most this share of what its tyre
+    passes on (``EnvelopeConfig.torque_limits`` at this share).  Looser than the QPs' bound on what
+    is delivered (``torque_friction``, 0.7): at 0.7 it cut the compensation of motor offsets at the
+    limit of friction (faults-offnominal's fault cost over mpc's p90 0.616), at 0.9 it keeps it
+    (docs/safety.md)."""
     torque_step: float = 1.0
     """A wheel torque command moves by at most this share of what its tyre passes on
     (``EnvelopeConfig.torque_limits``) from one sample to the next, after the decision: a torque
@@ -81,6 +87,9 @@ class SupervisorConfig:
         t = self.tolerance
         if not (isinstance(t, (int, float)) and np.isfinite(t) and 0.0 <= t <= 1.0):
             raise ValueError(f"SupervisorConfig.tolerance = {t!r} is not allowed: must be in [0, 1]")
+        sh = self.torque_share
+        if not (isinstance(sh, (int, float)) and np.isfinite(sh) and 0.0 < sh <= 2.0):
+            raise ValueError(f"SupervisorConfig.torque_share = {sh!r} is not allowed: must be in (0, 2]")
         ts = self.torque_step
         if not (isinstance(ts, (int, float)) and np.isfinite(ts) and 0.0 <= ts <= 10.0):
             raise ValueError(f"SupervisorConfig.torque_step = {ts!r} is not allowed: must be in [0, 10] (0: no limit)")
