@@ -145,6 +145,7 @@ class ControllerBank:
         self._lims_cache: dict[tuple, np.ndarray] = {}
         self._umax = np.asarray(vehicle.limits.u_max, dtype=float)
         self._tq = np.empty(4)
+        self._mu4 = np.empty(4)
         self.envelope_handovers = 0
         """'riccati': the modes of the last solve handed to the condensed QP because their beta or
         gamma left the envelope (the active set holds the slip limits only)."""
@@ -211,8 +212,12 @@ class ControllerBank:
         ref_path = np.ascontiguousarray(ref_path, dtype=float)
         if ref_path.shape != (rho, 8):
             raise ValueError(f"ref_path has shape {ref_path.shape}, the horizon needs {(rho, 8)}")
-        split = getattr(obs, "mu_wheels", None)
-        mu4 = np.full(4, float(obs.mu)) if split is None else np.ascontiguousarray(split, dtype=float)
+        split = obs.mu_wheels
+        if split is None:
+            mu4 = self._mu4
+            mu4.fill(float(obs.mu))
+        else:
+            mu4 = np.ascontiguousarray(split, dtype=float)
         lims = self.envelope_limits(obs.v, obs.mu)
         umax = np.concatenate((self._umax, self._umax))
         env = self.config.mpc.envelope
@@ -380,7 +385,9 @@ class ControllerBank:
                           self._umax12(ctx))
         # the envelope's beta and gamma rows, which the active set does not hold: a mode whose
         # optimum leaves them goes to the condensed QP (the same problem, every row)
-        body = (np.abs(rws.YO[:, :, :2]) > lims[:2]).any(axis=(1, 2)) if soft else np.zeros(len(modes), bool)
+        body = np.zeros(len(modes), dtype=np.bool_)
+        if soft:
+            self._ric.body_violations(rws.YO, float(lims[0]), float(lims[1]), body)
         feas_all = rws.FEAS & ~body
         self._last_feas = feas_all
         su = k["su"]

@@ -78,6 +78,19 @@ ACTIVE_SET_TOL = 1e-10
 """Largest violation of a constraint the active-set method leaves (scaled units)."""
 
 
+@njit(cache=True)
+def body_violations(YO, lim_beta, lim_gamma, out):
+    """out[m]: whether mode m's predicted beta or gamma (the scaled outputs YO (M, rho, 8)) leaves
+    its limit: the envelope's rows the active set does not hold (``ControllerBank`` hands such a
+    mode to the condensed QP)."""
+    for m in range(YO.shape[0]):
+        v = False
+        for j in range(YO.shape[1]):
+            if abs(YO[m, j, 0]) > lim_beta or abs(YO[m, j, 1]) > lim_gamma:
+                v = True
+        out[m] = v
+
+
 def resolve_method(method: str, horizon: int) -> str:
     """'condensed' or 'riccati' for ``BankConfig.qp_method`` at this horizon ('auto': the rule)."""
     if method == "auto":
