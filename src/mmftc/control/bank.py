@@ -19,6 +19,7 @@ from mmftc._jit import use_compiled
 from mmftc.control.lqr_mpc import (LQRMPC, STATUS_OK, LQRDesign, MPCConfig, MPCResult, StepModel,
                                    design_lqr, predict_free, step_model)
 from mmftc.control.disturbance import DisturbanceConfig, DisturbanceObserver
+from mmftc.control.envelope import EnvelopeConfig
 from mmftc.control.observer import ObserverConfig, StuckFaultObserver
 from mmftc.control.scaling import Scaling
 from mmftc.faults import TypicalMode, typical_modes
@@ -88,6 +89,9 @@ class StepContext:
     lims: np.ndarray | None = None
     """The soft limits on the eight predicted states at this sample, scaled (the envelope at the
     told friction and the speed, ``envelope.py``); None: the bank's static ones."""
+    mu4: np.ndarray | None = None
+    """The friction at each wheel at this sample (the observation's ``mu_wheels``, or ``mu`` at all
+    four)."""
     umax: np.ndarray | None = None
     """The limits at this sample (12, SI): on the commands (the actuators'), then on what the actuators
     deliver (the wheel torques at most what the tyres pass on, ``EnvelopeConfig.torque_limits``);
@@ -138,8 +142,7 @@ class ControllerBank:
         self._Fd = np.ascontiguousarray(np.diag(self.config.mpc.Fm))
         k0 = self.controllers[next(iter(self.controllers))]._k
         self._k = {n: k0[n] for n in ("sx", "su", "umax", "step")}
-        st = vehicle.stability
-        stable = np.r_[st.slip_angle_front, st.slip_angle_rear, np.full(4, st.slip_ratio)]
+        stable = EnvelopeConfig(enabled=False).limits(vehicle, 1.0, 1.0)[2:]   # the stable slip ranges
         self._k.update(lims6=np.ascontiguousarray(stable / k0["sx"][2:]), slack_q=float(self.config.mpc.slack_quadratic),
                        slack_l=float(self.config.mpc.slack_linear))
         self._lims_cache: dict[tuple, np.ndarray] = {}
@@ -190,6 +193,18 @@ class ControllerBank:
                 np.minimum(si / np.asarray(self.scaling.x_scale), 1e30))
         return lim
 
+    def tyre_torques(self, ax: float, ay: float, mu4, share: float | None = None) -> np.ndarray:
+        """(4,) ``EnvelopeConfig.torque_limits`` at these accelerations and wheel frictions (``share``:
+        instead of ``torque_friction``): ``kernels.torque_limits`` on the compiled path, into a buffer
+        this method owns (copy it to keep it past the next call), the numpy reference otherwise."""
+        env = self.config.mpc.envelope
+        if self._lin is None or not env.enabled:
+            return env.torque_limits(self.vehicle, ax, ay, mu4, share)
+        self._lin.torque_limits(self._lin_p, float(ax), float(ay), mu4,
+                                float(env.torque_friction if share is None else share),
+                                float(self.vehicle.limits.torque_max), self._tq)
+        return self._tq
+
     def static_params(self, mu: float) -> ModelParams:
         """The control model's constants at static loads and friction mu (cached)."""
         key = round(mu, 3)
@@ -220,13 +235,7 @@ class ControllerBank:
             mu4 = np.ascontiguousarray(split, dtype=float)
         lims = self.envelope_limits(obs.v, obs.mu)
         umax = np.concatenate((self._umax, self._umax))
-        env = self.config.mpc.envelope
-        if self._lin is not None and env.enabled:
-            self._lin.torque_limits(self._lin_p, float(obs.ax), float(obs.ay), mu4, float(env.torque_friction),
-                                    float(self.vehicle.limits.torque_max), self._tq)
-            umax[8:] = self._tq
-        else:
-            umax[8:] = env.torque_limits(self.vehicle, obs.ax, obs.ay, mu4)
+        umax[8:] = self.tyre_torques(obs.ax, obs.ay, mu4)
         if self._lin is not None:
             ref = np.ascontiguousarray(ref_path[-1])
             Phi, Bxi, g = np.empty((8, 8)), np.empty((8, 6)), np.empty(8)
@@ -239,7 +248,7 @@ class ControllerBank:
                 xi0 += y
             return StepContext(model=StepModel(Phi=Phi, B_xi=Bxi, g=g, v=float(obs.v)), mp=None, xi0=xi0,
                                xi_ref=xi_ref, ref=ref_path, steer_now=steer,
-                               v=float(obs.v), mu=float(obs.mu), lims=lims, umax=umax)
+                               v=float(obs.v), mu=float(obs.mu), lims=lims, umax=umax, mu4=mu4)
         fz = quasi_static_loads(obs.ax, obs.ay, self.vehicle.body) if self.config.loads_from_imu else None
         if fz is None and self.config.stiffness == "origin" and split is None:
             mp = self.static_params(obs.mu)
@@ -259,7 +268,7 @@ class ControllerBank:
         xi_ref[2] = -ref[0] - mp.lf * ref[1] / v
         xi_ref[3] = -ref[0] + mp.lr * ref[1] / v
         return StepContext(model=m, mp=mp, xi0=xi0, xi_ref=xi_ref, ref=ref_path, steer_now=steer[:2],
-                           v=float(obs.v), mu=float(obs.mu), lims=lims, umax=umax)
+                           v=float(obs.v), mu=float(obs.mu), lims=lims, umax=umax, mu4=mu4)
 
     def solve(self, ctx: StepContext, modes: Iterable[int], delta_hat, magnitudes=None) -> dict[int, MPCResult]:
         """Each named mode's LQR-MPC command.  ``magnitudes``: (sigma, Delta_u), arrays (len(modes), 6)

@@ -179,7 +179,6 @@ class BankController(StatefulController):
         self._steer_lim = tuple((float(self._lim[0][i]), float(self._lim[1][i])) for i in (0, 1))
         """Per steer (front, rear): its angle limit and its rate limit per sample, as floats."""
         self._x_scale = np.asarray(self.bank.scaling.x_scale, dtype=float)
-        self._sup_tq = np.empty(4)
         self._s_rear = float(self.bank.S[3, 1])
         self._preview_steps = np.arange(1.0, self.bank.config.mpc.horizon + 1.0)[:, None]
         """j = 1..rho as a column: the reference preview's steps (:meth:`reference_path`)."""
@@ -318,7 +317,7 @@ class BankController(StatefulController):
                 and ctx.umax is not None):
             # the usual sample: the command keeps the envelope, in one compiled check
             e = held_excess(m.Phi, m.B_xi, m.g, ctx.xi0, self._s_rear, sig, dl, rho, np.asarray(u, dtype=float),
-                            ctx.lims * sx, self._supervisor_torques(obs))
+                            ctx.lims * sx, self._supervisor_torques(obs, ctx))
             if e <= self.supervisor.tolerance:
                 self._theta_next = 1.0
                 info["supervisor_active"] = 0.0
@@ -337,7 +336,7 @@ class BankController(StatefulController):
         if ctx.umax is not None:             # the wheel torques as commanded, within the tyres' grip
             rows_a.append(np.zeros(4))
             rows_M.append(_TORQUE_ROWS)
-            rows_l.append(self._supervisor_torques(obs))
+            rows_l.append(self._supervisor_torques(obs, ctx))
         a, M, lims = np.concatenate(rows_a), np.concatenate(rows_M), np.concatenate(rows_l)
 
         def nominal():
@@ -352,17 +351,10 @@ class BankController(StatefulController):
         info["supervisor_excess"] = d.excess
         return self._torque_step(d.u, obs, ctx, info)
 
-    def _supervisor_torques(self, obs: Observation) -> np.ndarray:
+    def _supervisor_torques(self, obs: Observation, ctx) -> np.ndarray:
         """(4) the wheel torques the supervisor lets a command have: ``SupervisorConfig.torque_share``
         of what each tyre passes on at the measured accelerations and the wheels' friction."""
-        w = obs.mu_wheels
-        mu4 = np.full(4, float(obs.mu)) if w is None else np.asarray(w, dtype=float)
-        share = float(self.supervisor.torque_share)
-        if self.bank._lin is not None:
-            self.bank._lin.torque_limits(self.bank._lin_p, float(obs.ax), float(obs.ay), mu4, share,
-                                         float(self.vehicle.limits.torque_max), self._sup_tq)
-            return self._sup_tq
-        return self.bank.config.mpc.envelope.torque_limits(self.vehicle, obs.ax, obs.ay, mu4, share)
+        return self.bank.tyre_torques(obs.ax, obs.ay, ctx.mu4, float(self.supervisor.torque_share))
 
     def _torque_step(self, u, obs: Observation, ctx, info: dict) -> np.ndarray:
         """The supervisor's last stage: a wheel torque moves by at most ``torque_step`` x what its
