@@ -147,6 +147,13 @@ class Campaign:
                     f"--out {self.out} holds a different campaign ({old.get('name', '?')}, spec hash "
                     f"{old.get('spec_hash', '?')}, this one {self.hash}): choose another folder")
         self.runs_dir.mkdir(parents=True, exist_ok=True)
+        # a process killed in the middle of writing a row (SIGKILL: no cleanup) leaves the atomic
+        # writer's temporary file; it is never a result, and this campaign owns its folder
+        for stale in self.runs_dir.glob("*.json.*.tmp"):
+            try:
+                stale.unlink()
+            except FileNotFoundError:
+                pass
         atomic_write_json(manifest, {"name": self.spec.name, "spec_hash": self.hash,
                                      "spec": self.spec.model_dump(), "n_runs": len(self.runs),
                                      "runs": [r.params for r in self.runs]})
