@@ -217,6 +217,31 @@ def test_a_killed_worker_costs_nothing(tmp_path):
     assert all(r["status"] == "ok" for r in rows)
 
 
+def test_a_pool_that_breaks_at_a_submit_loses_no_run(tmp_path, monkeypatch):
+    """The race CI met: a worker dies after one run's result came back and before the next
+    submit, so ``submit`` itself raises BrokenProcessPool. That run must go to a fresh pool."""
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
+
+    from mmftc.campaign import runner
+    calls = {"n": 0}
+
+    class _BreaksOnce(ProcessPoolExecutor):
+        def submit(self, *a, **k):
+            calls["n"] += 1
+            if calls["n"] == 3:
+                raise BrokenProcessPool("a child process terminated abruptly")
+            return super().submit(*a, **k)
+
+    monkeypatch.setattr(runner, "ProcessPoolExecutor", _BreaksOnce)
+    c = Campaign(parse_campaign(__import__("tomllib").loads(TINY)), tmp_path / "o")
+    counts = c.run(workers=2)
+    assert calls["n"] > 3
+    rows = c.rows()
+    assert counts["failed"] == 0 and len(rows) == len({r["run_id"] for r in rows}) == 4
+    assert all(r["status"] == "ok" for r in rows)
+
+
 class _Boom:
     name = "boom"
 

@@ -351,15 +351,27 @@ def _pool_pass(todo: list[Run], workers: int, finished) -> list[Run]:
     pending = iter(todo)
     futures: dict = {}
     suspects: list[Run] = []
+    unsent: list[Run] = []
     broken = False
     try:
-        def submit_next() -> None:
+        def submit_next() -> bool:
+            """Submit the next run; False once the pool is broken (a worker died between the
+            last result and this submit, a race the kill test met in CI): that run goes back
+            to the queue for the next pool."""
             r = next(pending, None)
-            if r is not None:
+            if r is None:
+                return True
+            try:
                 futures[pool.submit(execute_run, asdict(r))] = r
+            except BrokenProcessPool:
+                unsent.append(r)
+                return False
+            return True
 
         for _ in range(workers):      # a bounded number in flight: a dying worker loses little
-            submit_next()
+            if not submit_next():
+                broken = True
+                break
         while futures:
             done, _ = wait(futures, return_when=FIRST_COMPLETED)
             for f in done:
@@ -371,8 +383,8 @@ def _pool_pass(todo: list[Run], workers: int, finished) -> list[Run]:
                     suspects.append(r)
                     continue
                 finished(row)
-                if not broken:
-                    submit_next()
+                if not broken and not submit_next():
+                    broken = True
             if broken:
                 for f, r in futures.items():
                     if f.done() and f.exception() is None:
@@ -383,7 +395,7 @@ def _pool_pass(todo: list[Run], workers: int, finished) -> list[Run]:
     finally:
         pool.shutdown(wait=not broken, cancel_futures=True)
     if broken:
-        rest = list(pending)
+        rest = unsent + list(pending)
         if rest:
             suspects += _pool_pass(rest, workers, finished)
     return suspects
