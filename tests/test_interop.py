@@ -170,3 +170,102 @@ def test_export_fmu_command_line(tmp_path, capsys):
         assert needle in capsys.readouterr().err
     assert main(["export-fmu", "--plant", "--out", str(tmp_path / "x.zip")]) == 2
     assert not (tmp_path / "x.fmu").exists() and not list(tmp_path.glob(".*partial*"))
+
+
+def _master(plant_fmu, ctrl_fmu, sc, parallel: bool, plant_first: bool = False, start: dict | None = None):
+    """Close the loop of the exported plant and controller FMUs with FMPy, as a co-simulation
+    master does: Gauss-Seidel (``parallel`` False: the controller steps on the plant's outputs at t,
+    the plant then on the controller's new command) or Jacobi (both step on the values at t, so the
+    plant gets the command of the period before).  Between the two the master is the car's
+    actuators: the scenario's faults and mmftc's actuator limits (``loop.actuate``), and before the
+    first command the actuators hold their initial output.  Returns the yaw rate at every sample."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    from mmftc.sim.loop import actuate
+    from mmftc.vehicle.reference import speed_hold_torques
+
+    def open_(path, name, values):
+        md = read_model_description(str(path))
+        f = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path)),
+                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        f.instantiate()
+        f.setupExperiment(startTime=0.0)
+        vr = {v.name: (v.valueReference, v.type) for v in md.modelVariables}
+        for k, v in values.items():
+            ref, kind = vr[k]
+            (f.setInteger if kind == "Integer" else f.setReal)([ref], [v])
+        f.enterInitializationMode()
+        f.exitInitializationMode()
+        return f, {k: r for k, (r, _) in vr.items()}
+
+    veh, Ts = sc.vehicle, sc.Ts
+    u_act = np.zeros(6)
+    u_act[2:] = speed_hold_torques(sc.initial_speed, sc.target_speed(0.0), veh)
+    plant, pv = open_(plant_fmu, "plant", {**dict(zip(("delta_f", "delta_r", "T_fl", "T_fr", "T_rl", "T_rr"),
+                                                      u_act.tolist())), "initial_speed": sc.initial_speed})
+    ctrl, cv = open_(ctrl_fmu, "controller", dict(start or {}))
+    acts = ("delta_f", "delta_r", "T_fl", "T_fr", "T_rl", "T_rr")
+    states = ("beta", "gamma", "alpha_f", "alpha_r", "kappa_fl", "kappa_fr", "kappa_rl", "kappa_rr")
+    u_cmd_prev = u_act.copy()         # what reaches the actuators before the first command: their output
+    gamma = []
+    for k in range(sc.n_steps):
+        t = k * Ts
+        y = plant.getReal([pv[n] for n in states + ("vx", "ax", "ay")])
+        gamma.append(y[1])
+        mu4 = sc.mu(t)
+        ctrl.setReal([cv[n] for n in states + ("v", "v_ref", "delta_driver", "mu", "ax", "ay")],
+                     list(y[:8]) + [y[8], sc.target_speed(t), sc.driver_steer(t), float(mu4.mean()), y[9], y[10]])
+        fault = sc.faults.schedule.fault_at(t, {})
+
+        def step_plant(cmd):
+            nonlocal u_act
+            u_act = actuate(fault, cmd, u_act, veh.limits, Ts)
+            plant.setReal([pv[n] for n in acts], u_act.tolist())
+            plant.setReal([pv[f"mu_{w}"] for w in ("fl", "fr", "rl", "rr")], mu4.tolist())
+            plant.doStep(currentCommunicationPoint=t, communicationStepSize=Ts)
+
+        if parallel:                  # Jacobi: the plant gets the command it had at t
+            held = np.array(u_cmd_prev)
+            if plant_first:
+                step_plant(held)
+                ctrl.doStep(currentCommunicationPoint=t, communicationStepSize=Ts)
+            else:
+                ctrl.doStep(currentCommunicationPoint=t, communicationStepSize=Ts)
+                step_plant(held)
+        else:                          # Gauss-Seidel: the controller first, its command applied at once
+            ctrl.doStep(currentCommunicationPoint=t, communicationStepSize=Ts)
+            step_plant(np.array(ctrl.getReal([cv[n] for n in acts])))
+        u_cmd_prev = ctrl.getReal([cv[n] for n in acts])
+    for f in (plant, ctrl):
+        f.terminate()
+        f.freeInstance()
+    return np.array(gamma)
+
+
+@pytest.mark.parametrize("stuck", [False, True], ids=["fault-free", "motor-stuck"])
+def test_two_exported_fmus_closed_by_an_fmpy_master_match_the_native_loop(plant_fmu, tmp_path, stuck):
+    """Gauss-Seidel matches the native loop without delay; a Jacobi (parallel) master delays every
+    command one period, and with the controller told so (``delay_steps=1``) it matches the native
+    run of ``[actuators] delay_steps = 1``, stepping the plant or the controller first alike."""
+    d = _short(duration=1.5)
+    d.pop("modes")
+    if stuck:
+        d["faults"] = [{"actuators": "T_fl", "kind": "stuck", "value": 250.0, "start": 0.8}]
+    ctrl_fmu = export_controller_fmu("mmftcs", tmp_path / "mmftcs.fmu")
+    sc = parse_scenario(d)
+    native = simulate(sc, make_controller("mmftcs", sc.vehicle, sc.Ts))
+    gs = _master(plant_fmu, ctrl_fmu, sc, parallel=False)
+    np.testing.assert_allclose(gs, native["gamma"], rtol=0, atol=1e-6)
+
+    sc1 = parse_scenario({**d, "actuators": {"delay_steps": 1}})
+    native1 = simulate(sc1, make_controller("mmftcs", sc1.vehicle, sc1.Ts, delay_steps=1))
+    assert native1.meta["delay_steps"] == 1 and native1.meta["delay_mismatch"] is False
+    for plant_first in (False, True):
+        jac = _master(plant_fmu, ctrl_fmu, sc1, parallel=True, plant_first=plant_first, start={"delay_steps": 1})
+        np.testing.assert_allclose(jac, native1["gamma"], rtol=0, atol=1e-6, err_msg=f"plant first {plant_first}")
+    # the same parallel master with a controller not told of the delay is what the issue measured
+    untold = _master(plant_fmu, ctrl_fmu, sc1, parallel=True)
+    ref = native1["gamma_r"]
+    rms = lambda g: float(np.sqrt(np.mean((g - ref) ** 2)))  # noqa: E731
+    assert rms(untold) > 1.5 * rms(native1["gamma"])

@@ -108,7 +108,7 @@ def _settings_for(names: list[str], settings: list[str]) -> dict[str, dict]:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from mmftc.control.registry import entry, make_controller, parse_settings
+    from mmftc.control.registry import entry, parse_settings
     from mmftc.sim.scenario import load_scenario
 
     entry(args.controller)
@@ -117,7 +117,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.sensors is not None:
         from mmftc.sim.scenario import with_sensors
         scenario = with_sensors(scenario, args.sensors)
-    controller = make_controller(args.controller, scenario.design_vehicle, scenario.Ts, **params)
+    from mmftc.sim.build import controller_for
+    controller = controller_for(args.controller, scenario, **params)
     staged = _staged(args)
     with staged as tmp:
         written = _run_into(Path(tmp), scenario, controller, args, params)
@@ -162,6 +163,15 @@ def _run_into(out: Path, scenario, controller, args, params) -> list[Path]:
     return written
 
 
+def _delay_arg(text: str) -> int:
+    """--delay-steps: an integer (the range is checked by the command, with its own message)."""
+    try:
+        return int(text.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not allowed: must be an integer in 0..5 "
+                                         "(control periods)") from None
+
+
 def cmd_paper(args: argparse.Namespace) -> int:
     from mmftc.paper import CONTROLLERS, TESTS, run_paper
 
@@ -171,6 +181,10 @@ def cmd_paper(args: argparse.Namespace) -> int:
     params = _settings_for(names, args.set)
     if args.steps is not None and not 1 <= args.steps <= MAX_STEPS:
         raise UserInputError(f"--steps = {args.steps} is not allowed: must be in [1, {MAX_STEPS}]")
+    from mmftc.params import MAX_DELAY_STEPS
+    if not 0 <= args.delay_steps <= MAX_DELAY_STEPS:
+        raise UserInputError(f"--delay-steps = {args.delay_steps} is not allowed: must be an integer in "
+                             f"0..{MAX_DELAY_STEPS} (control periods)")
     bars: dict = {}
 
     def progress(label, done, total):
@@ -180,7 +194,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
 
     staged = _staged(args)
     summary = run_paper(args.out, names, TESTS, steps=args.steps, progress=None if args.quiet else progress,
-                        params=params, staged=staged, sensors=args.sensors)
+                        params=params, staged=staged, sensors=args.sensors, delay_steps=args.delay_steps)
     out = Path(args.out)
     for test, by in summary["tests"].items():
         print(f"{test}: " + "; ".join(
@@ -642,6 +656,9 @@ def build_parser() -> argparse.ArgumentParser:
     pp.add_argument("--out", "-o", required=True, help="output folder")
     pp.add_argument("--controllers", default=None, help="comma separated (default: all of the report)")
     pp.add_argument("--steps", type=int, default=None, help="shorten each test to this many samples")
+    pp.add_argument("--delay-steps", type=_delay_arg, default=0, metavar="K",
+                    help="every command reaches the actuators K control periods late (0..5; every "
+                         "controller that can compensates it; default 0)")
     pp.add_argument("--set", action="append", default=[], metavar="[CONTROLLER:]PARAM=VALUE",
                     help="a controller parameter, for one controller or every one that has it (repeatable)")
     pp.add_argument("--force", action="store_true", help="replace a used output folder whole")

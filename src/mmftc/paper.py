@@ -18,12 +18,13 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from mmftc.atomic import StagedFolder
-from mmftc.control.registry import make_controller
+from mmftc.sim.build import controller_for
 from mmftc.errors import UserInputError
 from mmftc.report.figures import plot_paper
 from mmftc.sim.loop import simulate
 from mmftc.sim.metrics import METRIC_KEYS, compute_metrics, production_metrics, qp_fallbacks, switching_jumps
-from mmftc.sim.scenario import MAX_STEPS, load_scenario, with_sensors
+from mmftc.params import MAX_DELAY_STEPS
+from mmftc.sim.scenario import MAX_STEPS, load_scenario, with_delay, with_sensors
 from mmftc.sim.trajectory import atomic_write_json, atomic_write_text
 
 TESTS = ("test1", "test2")
@@ -43,11 +44,13 @@ def run_paper(out, controllers: Sequence[str] = CONTROLLERS, tests: Sequence[str
               steps: int | None = None, figures: bool = True,
               progress: Callable[[str, int, int], None] | None = None,
               params: dict[str, dict] | None = None, force: bool = False,
-              staged: StagedFolder | None = None, sensors: str = "ideal") -> dict:
+              staged: StagedFolder | None = None, sensors: str = "ideal", delay_steps: int = 0) -> dict:
     """Run and write everything; ``steps`` shortens every test (for quick checks); ``params``:
     controller parameters by controller name (``make_controller``'s); ``sensors``: ``"ideal"``
     (the paper's exact state) or ``"production"`` (docs/sensors.md: the controllers read the state
-    estimate; summary.json gets ``sideslip_estimate_error_rms`` and ``false_detection_share`` too).
+    estimate; summary.json gets ``sideslip_estimate_error_rms`` and ``false_detection_share`` too);
+    ``delay_steps``: every command reaches the actuators that many control periods late
+    (``[actuators] delay_steps``), and every controller that can compensates it.
 
     The results are written into a temporary folder beside ``out`` and moved into place at the
     end (``atomic.StagedFolder``): a used ``out`` is replaced whole with ``force`` and refused
@@ -57,25 +60,33 @@ def run_paper(out, controllers: Sequence[str] = CONTROLLERS, tests: Sequence[str
         raise UserInputError(f"steps = {steps!r} is not allowed: must be an integer in [1, {MAX_STEPS}]")
     if sensors not in ("ideal", "production"):
         raise UserInputError(f"sensors = {sensors!r} is not allowed: must be 'ideal' or 'production'")
+    if (isinstance(delay_steps, bool) or not isinstance(delay_steps, int)
+            or not 0 <= delay_steps <= MAX_DELAY_STEPS):
+        raise UserInputError(f"delay_steps = {delay_steps!r} is not allowed: must be an integer in "
+                             f"0..{MAX_DELAY_STEPS} (control periods)")
     staged = StagedFolder(out, force) if staged is None else staged
     with staged as tmp:
-        return _run_paper(Path(tmp), controllers, tests, steps, figures, progress, params or {}, sensors)
+        return _run_paper(Path(tmp), controllers, tests, steps, figures, progress, params or {}, sensors,
+                          delay_steps)
 
 
-def _run_paper(out: Path, controllers, tests, steps, figures, progress, params, sensors="ideal") -> dict:
+def _run_paper(out: Path, controllers, tests, steps, figures, progress, params, sensors="ideal",
+               delay_steps: int = 0) -> dict:
     summary: dict = {"tests": {}}
     extra: dict = {"tests": {}}
     total = len(tests) * len(controllers)
     n = 0
     for test in tests:
         sc = with_sensors(load_scenario(test), sensors)
+        if delay_steps:
+            sc = with_delay(sc, delay_steps)
         if steps is not None:
             sc = dataclasses.replace(sc, spec=sc.spec.model_copy(update={"steps": min(steps, sc.n_steps)}))
         summary["tests"][test] = {}
         extra["tests"][test] = {}
         first_switch = sc.faults.modes.switch_times[0] if sc.faults.modes else 0.0
         for name in controllers:
-            ctrl = make_controller(name, sc.design_vehicle, sc.Ts, **params.get(name, {}))
+            ctrl = controller_for(name, sc, **params.get(name, {}))
             cb = None
             if progress is not None:
                 label = f"{test} {name} ({n + 1}/{total})"

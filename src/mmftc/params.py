@@ -315,6 +315,11 @@ def surface(name: str, tyre: str = "mathworks") -> TyreParams:
 SURFACES: tuple[str, ...] = tuple(_MATHWORKS_SETS)
 
 
+MAX_DELAY_STEPS = 5
+"""The longest actuation delay a scenario or a controller may give, control periods
+(``[actuators] delay_steps``)."""
+
+
 @dataclass(frozen=True)
 class ActuatorLimits:
     """Physical limits of the six actuators (saturation after the fault model)."""

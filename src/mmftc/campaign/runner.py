@@ -51,7 +51,7 @@ PARENT_POLL_S = 0.5
 
 def execute_run(run: Run | dict) -> dict:
     """Run one scenario with one controller and return its row; never raises for a failing run."""
-    from mmftc.control.registry import make_controller
+    from mmftc.sim.build import controller_for
     from mmftc.sim.criteria import manoeuvre_criteria
     from mmftc.sim.loop import simulate
     from mmftc.sim.metrics import fault_identification, run_metrics, switching_jumps
@@ -63,7 +63,7 @@ def execute_run(run: Run | dict) -> dict:
     t0 = time.perf_counter()
     try:
         scenario = parse_scenario(run.scenario, f"run {run.run_id}")
-        controller = make_controller(run.controller, scenario.design_vehicle, scenario.Ts, **run.controller_params)
+        controller = controller_for(run.controller, scenario, **run.controller_params)
         traj = simulate(scenario, controller)
         row.update(run_metrics(traj))    # the contract metrics, qp_fallbacks, invalid_inputs, in_stable_range
         row.update(switching_jumps(traj))

@@ -15,6 +15,7 @@ file) and lists values for each axis; the runs are every combination
     speed = [20.0]                     # initial and target speed, m/s (default: the scenario's)
     mu = [1.0]                         # road friction (default: the scenario's)
     seed = [0]                         # sensor-noise seed (matters where the scenario has [sensors])
+    delay_steps = [0, 1]               # actuation delay, control periods (default: the scenario's)
     duration = 4.0                     # optional: shorten or lengthen every run, s
 
     [[families.faults]]                # each entry adds its own combinations
@@ -147,6 +148,9 @@ class Family(_Spec):
                                description="vehicle presets the plant simulates (default: the scenario's)")
     layout: list[str] = Field(default_factory=list, max_length=MAX_AXIS,
                               description="steer layouts (default: the scenario's)")
+    delay_steps: list[Int] = Field(default_factory=list, max_length=MAX_AXIS,
+                                   description="actuation delays, control periods (0..5; default: the "
+                                               "scenario's [actuators] delay_steps)")
     controller_vehicle: list[str] = Field(default_factory=list, max_length=MAX_AXIS,
                                           description="'own' (the plant's car) or a preset the controllers are "
                                                       "designed on; a preset equal to the plant's is 'own' and "
@@ -170,6 +174,16 @@ class Family(_Spec):
         for x in v:
             if x not in LAYOUTS:
                 raise ValueError(f"layout {x!r} is not allowed: must be one of {', '.join(repr(a) for a in LAYOUTS)}")
+        return v
+
+    @field_validator("delay_steps")
+    @classmethod
+    def _delays(cls, v):
+        from mmftc.params import MAX_DELAY_STEPS
+        for x in v:
+            if not 0 <= x <= MAX_DELAY_STEPS:
+                raise ValueError(f"delay_steps {x!r} is not allowed: must be an integer in 0..{MAX_DELAY_STEPS} "
+                                 "(control periods)")
         return v
 
     @field_validator("speed")
@@ -366,6 +380,7 @@ def expand(spec: CampaignSpec, folder: Path | str = ".", validate: bool = True) 
     runs: list[Run] = []
     seen: set[str] = set()
     n_runs = sum(len(f.scenarios) * max(1, len(f.speed)) * max(1, len(f.mu)) * max(1, len(f.seed))
+                 * max(1, len(f.delay_steps))
                  * max(1, len(f.vehicle)) * max(1, len(f.layout)) * max(1, len(f.controller_vehicle))
                  * _n_fault_cases(f.faults, spec.fault_free_twins) for f in spec.families) * len(spec.controllers)
     if n_runs > MAX_RUNS:
@@ -382,14 +397,15 @@ def expand(spec: CampaignSpec, folder: Path | str = ".", validate: bool = True) 
         speeds = fam.speed or [None]
         mus = fam.mu or [None]
         seeds = fam.seed or [None]
+        delays = fam.delay_steps or [None]
         cases = _fault_cases(fam.faults)
         if spec.fault_free_twins and not any(c["fault_kind"] == "none" for c in cases):
             # the fault-free twin of every scenario, for the fault costs (summary.with_fault_costs)
             cases.append({"fault_kind": "none", "fault_actuators": None, "fault_magnitude": None,
                           "fault_onset": None, "mode": 8, "_modes": [], "_faults": []})
         cars = itertools.product(fam.vehicle or [None], fam.layout or [None], fam.controller_vehicle or [None])
-        for (base, label), (veh, lay, cv), v, mu, seed, case in itertools.product(bases, list(cars), speeds, mus,
-                                                                                 seeds, cases):
+        for (base, label), (veh, lay, cv), v, mu, seed, delay, case in itertools.product(
+                bases, list(cars), speeds, mus, seeds, delays, cases):
             d = copy.deepcopy(base)
             if veh is not None or lay is not None:
                 d["vehicle"] = dict(d.get("vehicle", {}))
@@ -413,12 +429,16 @@ def expand(spec: CampaignSpec, folder: Path | str = ".", validate: bool = True) 
                 d["road"] = road
             if seed is not None:
                 d["sensors"] = dict(d.get("sensors", {}), seed=seed)
+            if delay is not None:
+                d["actuators"] = {"delay_steps": delay}
             if case["_modes"] is not None:
                 d["modes"] = _within_run(case["_modes"], d)
                 d["faults"] = case["_faults"]
             sc_params = {"family": fam.name, "scenario": label, "speed": v if v is not None else
                          d.get("speed", {}).get("initial"), "mu": mu, "seed": seed,
                          **{k: c for k, c in case.items() if not k.startswith("_")}}
+            if fam.delay_steps:
+                sc_params["delay_steps"] = delay
             if fam.vehicle or fam.layout or fam.controller_vehicle:
                 sc_params.update(vehicle=d.get("vehicle", {}).get("preset", "ddev-midsize"),
                                  layout=d.get("vehicle", {}).get("layout", "front-and-rear-steer"),

@@ -17,7 +17,7 @@ import numpy as np
 
 from mmftc._jit import use_compiled
 from mmftc.control.lqr_mpc import (LQRMPC, STATUS_OK, LQRDesign, MPCConfig, MPCResult, StepModel,
-                                   design_lqr, predict_free, step_model)
+                                   design_lqr, predict_free, predict_over_delay, step_model)
 from mmftc.control.disturbance import DisturbanceConfig, DisturbanceObserver
 from mmftc.control.envelope import EnvelopeConfig
 from mmftc.control.observer import ObserverConfig, StuckFaultObserver
@@ -96,6 +96,15 @@ class StepContext:
     """The limits at this sample (12, SI): on the commands (the actuators'), then on what the actuators
     deliver (the wheel torques at most what the tyres pass on, ``EnvelopeConfig.torque_limits``);
     None: the actuators' on both."""
+    xi_now: np.ndarray | None = None
+    """Under an actuation delay (``MPCConfig.delay_steps``): the measured state at k in xi coordinates,
+    while ``xi0`` and ``steer_now`` are predicted over the delay, where the QP starts (what the
+    observers record is this one); None: no delay, ``xi0`` is the measured state."""
+
+    @property
+    def xi_measured(self) -> np.ndarray:
+        """The measured state at k in xi coordinates (``xi_now``, or ``xi0`` without a delay)."""
+        return self.xi0 if self.xi_now is None else self.xi_now
 
 
 SIGMA_STEP = 0.05
@@ -213,12 +222,16 @@ class ControllerBank:
             mp = self._static_mp[key] = ModelParams.from_vehicle(self.vehicle, mu=mu)
         return mp
 
-    def prepare(self, obs, ref_path=None, disturbance=None) -> StepContext:
+    def prepare(self, obs, ref_path=None, disturbance=None, in_flight=None, belief=None) -> StepContext:
         """Linearise at the measured state; take it and the reference into xi coordinates.
         ``ref_path``: the reference at k+1..k+rho, (rho, 8); None holds ``obs.ref`` over the horizon.
         ``disturbance``: (d, y), the estimated state and output disturbances (8 each, offset-free
         tracking, ``disturbance.py``): g becomes g + d + (I - Phi) y and xi(0) becomes xi(0) + y, so
         that the prediction is x = xi + S w + y throughout; None: none.
+        ``in_flight``: (D, 6) the commands sent but not yet delivered that the actuators apply over
+        k..k+D-1 (``lqr_mpc.in_flight_commands``), delivered as ``belief`` (sigma, Delta) says (None:
+        as commanded): the QP starts from the state predicted over them (``predict_over_delay``,
+        ``StepContext.xi_now`` keeps the measured one); None or empty: no delay.
         (Compiled, ``kernels.linearise``, on the compiled path: then ``StepContext.mp`` is None.)"""
         x = np.asarray(obs.x, dtype=float)
         rho = self.config.mpc.horizon
@@ -246,9 +259,14 @@ class ControllerBank:
                 d, y = disturbance
                 g += d + y - Phi @ y
                 xi0 += y
-            return StepContext(model=StepModel(Phi=Phi, B_xi=Bxi, g=g, v=float(obs.v)), mp=None, xi0=xi0,
+            m = StepModel(Phi=Phi, B_xi=Bxi, g=g, v=float(obs.v))
+            xi_now = None
+            if in_flight is not None and len(in_flight):
+                xi_now = xi0
+                xi0, steer = self._over_delay(m, xi0, steer, in_flight, belief)
+            return StepContext(model=m, mp=None, xi0=xi0,
                                xi_ref=xi_ref, ref=ref_path, steer_now=steer,
-                               v=float(obs.v), mu=float(obs.mu), lims=lims, umax=umax, mu4=mu4)
+                               v=float(obs.v), mu=float(obs.mu), lims=lims, umax=umax, mu4=mu4, xi_now=xi_now)
         fz = quasi_static_loads(obs.ax, obs.ay, self.vehicle.body) if self.config.loads_from_imu else None
         if fz is None and self.config.stiffness == "origin" and split is None:
             mp = self.static_params(obs.mu)
@@ -267,8 +285,17 @@ class ControllerBank:
         xi_ref = ref.copy()
         xi_ref[2] = -ref[0] - mp.lf * ref[1] / v
         xi_ref[3] = -ref[0] + mp.lr * ref[1] / v
-        return StepContext(model=m, mp=mp, xi0=xi0, xi_ref=xi_ref, ref=ref_path, steer_now=steer[:2],
-                           v=float(obs.v), mu=float(obs.mu), lims=lims, umax=umax, mu4=mu4)
+        steer, xi_now = steer[:2], None
+        if in_flight is not None and len(in_flight):
+            xi_now = xi0
+            xi0, steer = self._over_delay(m, xi0, steer, in_flight, belief)
+        return StepContext(model=m, mp=mp, xi0=xi0, xi_ref=xi_ref, ref=ref_path, steer_now=steer,
+                           v=float(obs.v), mu=float(obs.mu), lims=lims, umax=umax, mu4=mu4, xi_now=xi_now)
+
+    def _over_delay(self, m: StepModel, xi0, steer, in_flight, belief):
+        """``predict_over_delay`` with the actuators' magnitude and steer-rate limits."""
+        sig, dl = (None, None) if belief is None else belief
+        return predict_over_delay(m, xi0, steer, in_flight, sig, dl, self._umax, self._k["step"])
 
     def solve(self, ctx: StepContext, modes: Iterable[int], delta_hat, magnitudes=None) -> dict[int, MPCResult]:
         """Each named mode's LQR-MPC command.  ``magnitudes``: (sigma, Delta_u), arrays (len(modes), 6)

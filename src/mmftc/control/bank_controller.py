@@ -29,12 +29,12 @@ from mmftc.control.bank import QP_METHODS, BankConfig, ControllerBank
 from mmftc.control.base import CONTROL_ERRORS, Command, Observation, StatefulController, Status, safe_hold
 from mmftc.control.disturbance import DisturbanceConfig, DisturbanceState
 from mmftc.control.envelope import BETA_LIM_MAX_DEG
-from mmftc.control.lqr_mpc import MPCConfig
+from mmftc.control.lqr_mpc import MPCConfig, applied_commands, in_flight_commands
 from mmftc.control.observer import ObserverConfig, ObserverState
 from mmftc.control.registry import Param
 from mmftc.control.supervisor import SupervisorConfig, held_excess, held_prediction, supervise
 from mmftc.faults import MODES, NORMAL_MODE, FaultEstimate
-from mmftc.params import ACTUATORS, STATE_NAMES, Vehicle
+from mmftc.params import ACTUATORS, MAX_DELAY_STEPS, STATE_NAMES, Vehicle
 
 _MPC, _OBS, _BANK, _DIST = MPCConfig(), ObserverConfig(), BankConfig(), DisturbanceConfig()
 _ENV = _MPC.envelope
@@ -82,6 +82,13 @@ BANK_PARAMS: tuple[Param, ...] = (
           "(offset-free tracking when the model is not the car)", bool),
     Param("disturbance_gain", _DIST.gain, "gain of the disturbance observer, per sample", float, 0.0, 1.0,
           lo_open=True),
+    Param("delay_steps", 0, "actuation delay the LQR-MPCs compensate, control periods: the commands in flight "
+          "are part of the prediction (built for a scenario: its [actuators] delay_steps unless given)", int,
+          0, MAX_DELAY_STEPS),
+    Param("steer_delay_steps", -1, "the steers' delay, control periods (-1: delay_steps)", int, -1,
+          MAX_DELAY_STEPS),
+    Param("motor_delay_steps", -1, "the motors' delay, control periods (-1: delay_steps)", int, -1,
+          MAX_DELAY_STEPS),
     Param("preview", "yaw", "the reference over the horizon: 'hold' R_r(k) (the paper's), 'yaw' gamma_r "
           "extrapolated from its last change, 'extrapolate' all of R_r so",
           str, choices=PREVIEWS),
@@ -97,14 +104,17 @@ def bank_config(horizon=_MPC.horizon, Q=_MPC.Q, R=_MPC.R, F=_MPC.F, stuck_steer_
                 envelope=_ENV.enabled, beta_lim_deg=_ENV.beta_lim_deg, yaw_rate_margin=_ENV.yaw_rate_margin,
                 alpha_fraction=_ENV.alpha_fraction, kappa_fraction=_ENV.kappa_fraction,
                 kappa_margin=_ENV.kappa_margin, torque_friction=_ENV.torque_friction,
-                slip_weight_mu_power=_MPC.slip_weight_mu_power) -> BankConfig:
+                slip_weight_mu_power=_MPC.slip_weight_mu_power, delay_steps=0, steer_delay_steps=-1,
+                motor_delay_steps=-1) -> BankConfig:
     """The :class:`BankConfig` of the bank parameters (:data:`BANK_PARAMS`)."""
+    s_d = delay_steps if steer_delay_steps < 0 else steer_delay_steps
+    m_d = delay_steps if motor_delay_steps < 0 else motor_delay_steps
     env = replace(_ENV, enabled=envelope, beta_lim_deg=beta_lim_deg, yaw_rate_margin=yaw_rate_margin,
                   alpha_fraction=alpha_fraction, kappa_fraction=kappa_fraction, kappa_margin=kappa_margin,
                   torque_friction=torque_friction)
     mpc = replace(_MPC, horizon=horizon, Q=Q, R=R, F=F, stuck_steer_yaw=stuck_steer_yaw, soft_constraints=soft_constraints,
                   slack_quadratic=slack_quadratic, slack_linear=slack_linear, speed_step=speed_step, envelope=env,
-                  slip_weight_mu_power=slip_weight_mu_power)
+                  slip_weight_mu_power=slip_weight_mu_power, delay_steps=(int(s_d),) * 2 + (int(m_d),) * 4)
     obs = replace(_OBS, horizon=observer_horizon, filter_gain=observer_filter_gain, S=observer_S)
     dist = replace(_DIST, enabled=offset_free, gain=disturbance_gain)
     return replace(_BANK, mpc=mpc, observer=obs, loads_from_imu=loads_from_imu, stiffness=stiffness,
@@ -148,6 +158,10 @@ class BankControllerState:
     """The last good command, held when an observation cannot be used (None before the first)."""
     theta: float = 1.0
     """The supervisor's last share of the controller's own command (1 without a supervisor)."""
+    sent: tuple | None = None
+    """Under an actuation delay D (``MPCConfig.delay_steps``): the last D + 1 commands sent, oldest
+    first (the ones in flight and the one applied over the last period); None without a delay, or
+    before the first sample."""
 
 
 class BankController(StatefulController):
@@ -180,9 +194,36 @@ class BankController(StatefulController):
         """Per steer (front, rear): its angle limit and its rate limit per sample, as floats."""
         self._x_scale = np.asarray(self.bank.scaling.x_scale, dtype=float)
         self._s_rear = float(self.bank.S[3, 1])
-        self._preview_steps = np.arange(1.0, self.bank.config.mpc.horizon + 1.0)[:, None]
-        """j = 1..rho as a column: the reference preview's steps (:meth:`reference_path`)."""
+        mpc = self.bank.config.mpc
+        self._delays = mpc.delay_steps
+        self._D = mpc.delay
+        """The longest actuation delay compensated (0: none, the step is the paper's)."""
+        self._preview_steps = np.arange(1.0 + self._D, mpc.horizon + 1.0 + self._D)[:, None]
+        """j = 1..rho as a column, shifted by the delay: the reference preview's steps (:meth:`reference_path`;
+        under a delay D the QP's sample j is k + D + j)."""
         self.reset()
+
+    @property
+    def delay_steps(self):
+        """The actuation delay this controller compensates, control periods: one number, or the six
+        actuators' where they differ."""
+        d = self._delays
+        return d[0] if len(set(d)) == 1 else d
+
+    def _history(self, state: BankControllerState, obs: Observation) -> tuple:
+        """The last D + 1 commands sent, oldest first; before the first sample, the observation's
+        ``u_prev`` (what the controller is told was sent last) in every place."""
+        if state.sent is not None:
+            return state.sent
+        u = np.asarray(obs.u_prev, dtype=float)
+        return tuple(u for _ in range(self._D + 1))
+
+    def applied_prev(self, state: BankControllerState, obs: Observation) -> np.ndarray:
+        """The command each actuator applied over the last period: ``obs.u_prev`` without a delay,
+        the one sent d_a periods before it under one (``lqr_mpc.applied_commands``)."""
+        if not self._D:
+            return np.asarray(obs.u_prev, dtype=float)
+        return applied_commands(self._history(state, obs), self._delays)
 
     def initial_state(self) -> BankControllerState:
         dist = self.bank.disturbance.initial_state() if self.bank.config.disturbance.enabled else None
@@ -238,7 +279,7 @@ class BankController(StatefulController):
             d[2:] = 0.0
         new = BankControllerState(observer=state.observer, recognizer=state.recognizer, weights=state.weights,
                                   steer_prev=state.steer_prev, ref_prev=r, disturbance=state.disturbance,
-                                  u_last=state.u_last, theta=state.theta)
+                                  u_last=state.u_last, theta=state.theta, sent=state.sent)
         return new, r[None, :] + self._preview_steps * d[None, :]
 
     def recognise(self, state: BankControllerState, obs: Observation, ost: ObserverState | None):
@@ -279,8 +320,11 @@ class BankController(StatefulController):
             state = replace(state, disturbance=replace(state.disturbance, pending=None))
         if state.ref_prev is not None:       # nor is the reference's last sample one period back
             state = replace(state, ref_prev=None)
+        u = safe_hold(state.u_last, obs)
+        if self._D:          # the held command is sent like any other
+            state = replace(state, sent=self._history(state, obs)[1:] + (np.array(u, dtype=float),))
         self._state = state
-        return Command(u=safe_hold(state.u_last, obs), status=Status.INVALID_INPUT)
+        return Command(u=u, status=Status.INVALID_INPUT)
 
     def usable(self, obs: Observation) -> bool:
         """Whether this controller can use the observation (``obs.valid``; a controller that
@@ -392,10 +436,15 @@ class BankController(StatefulController):
         dhat = ost.delta_hat if ost is not None else np.zeros(6)
         state, rec = self.recognise(state, obs, ost)
         dst = state.disturbance
+        belief = self.believed_delivery(obs, rec, dhat) if dst is not None or self._D else None
         if dst is not None:
-            dst = self.bank.disturbance.update(dst, obs.x, self.healthy_belief(obs, rec),
-                                               self.believed_delivery(obs, rec, dhat))
-        ctx = self.bank.prepare(obs, path, disturbance=None if dst is None else (dst.d, dst.y))
+            dst = self.bank.disturbance.update(dst, obs.x, self.healthy_belief(obs, rec), belief)
+        sent = in_flight = None
+        if self._D:
+            sent = self._history(state, obs)
+            in_flight = in_flight_commands(sent, self._delays)
+        ctx = self.bank.prepare(obs, path, disturbance=None if dst is None else (dst.d, dst.y),
+                                in_flight=in_flight, belief=belief)
         modes = self.select(obs, rec)
         results = self.bank.solve(ctx, modes, dhat, self.magnitudes(obs, rec, modes))
         u, status, info = self.combine(obs, results, rec)
@@ -404,15 +453,18 @@ class BankController(StatefulController):
         est = getattr(rec, "estimate", None)
         if est is not None:
             info.update(estimate_info(est))
+        # what the actuators apply over the coming period: this command, or under a delay one in flight
+        u_in = u if sent is None else applied_commands(sent, self._delays, u)
         if ost is not None:
-            ost = self.bank.observer.record(ost, ctx.xi0, ctx.model, u)
+            ost = self.bank.observer.record(ost, ctx.xi_measured, ctx.model, u_in)
             info.update(zip(_DHAT_COLUMNS, np.asarray(dhat, dtype=float).tolist()))
         if dst is not None:
-            dst = self.bank.disturbance.record(dst, ctx.xi0, ctx.model, u)
+            dst = self.bank.disturbance.record(dst, ctx.xi_measured, ctx.model, u_in)
             info.update(zip(_DIST_COLUMNS, dst.d.tolist()))
             info.update({"dist_y_alpha_f": float(dst.y[2]), "dist_y_alpha_r": float(dst.y[3])})
         new = BankControllerState(observer=ost, recognizer=state.recognizer, weights=state.weights,
                                   steer_prev=state.steer_prev, ref_prev=state.ref_prev, disturbance=dst,
                                   u_last=np.array(u, dtype=float),
-                                  theta=self._theta_next if self.supervisor.enabled else 1.0)
+                                  theta=self._theta_next if self.supervisor.enabled else 1.0,
+                                  sent=None if sent is None else sent[1:] + (np.array(u, dtype=float),))
         return u, status, info, new

@@ -52,7 +52,7 @@ from mmftc.control.base import Status
 from mmftc.control.envelope import EnvelopeConfig
 from mmftc.control.fastqp import N_GROUPS, RATE_MIN_SIGMA
 from mmftc.control.scaling import Scaling
-from mmftc.params import Vehicle
+from mmftc.params import MAX_DELAY_STEPS, Vehicle
 from mmftc.vehicle.model import S_STEER, ModelParams, linearise_discretise, steer_map
 
 STATUS_OK, STATUS_FALLBACK, STATUS_INVALID_INPUT = Status.OK, Status.FALLBACK, Status.INVALID_INPUT
@@ -115,6 +115,12 @@ class MPCConfig:
     following them in a transient with the paper's weights rotates the car past the yaw rate asked
     for (docs/safety.md, "The slip targets on a slippery road").  0: the paper's weights on every
     road; at mu = 1 the paper's weights either way."""
+    delay_steps: tuple[int, ...] = (0, 0, 0, 0, 0, 0)
+    """The actuation delay each actuator's command meets, control periods (``[actuators]
+    delay_steps`` of a scenario; docs/controllers.md, "Actuation delay").  The commands already
+    sent but not yet delivered are part of the prediction: the state is predicted over the
+    delay with them (:func:`predict_over_delay`), and the QP starts there.  All zero: the paper's
+    problem, unchanged."""
     min_sigma: float = 1e-6
     """Smallest sigma used in a design (a zero-effectiveness actuator is designed as nearly zero).
     Small enough that the QP gains nothing from commanding a dead actuator: at 1e-3, with the input
@@ -140,10 +146,20 @@ class MPCConfig:
         if not (math.isfinite(self.slip_weight_mu_power) and 0.0 <= self.slip_weight_mu_power <= 10.0):
             raise ValueError(f"MPCConfig.slip_weight_mu_power = {self.slip_weight_mu_power!r} is not allowed: "
                              "must be in [0, 10]")
+        d = self.delay_steps
+        if (not isinstance(d, tuple) or len(d) != 6
+                or not all(isinstance(x, int) and not isinstance(x, bool) and 0 <= x <= MAX_DELAY_STEPS for x in d)):
+            raise ValueError(f"MPCConfig.delay_steps = {d!r} is not allowed: must be 6 integers in "
+                             f"0..{MAX_DELAY_STEPS} (control periods, one per actuator)")
         for n in ("slack_quadratic", "slack_linear", "speed_step", "min_sigma"):
             v = getattr(self, n)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"MPCConfig.{n} = {v!r} is not allowed: must be > 0")
+
+    @property
+    def delay(self) -> int:
+        """The longest actuation delay, control periods (the prediction's shift)."""
+        return max(self.delay_steps)
 
     @property
     def Qy(self) -> np.ndarray:
@@ -260,6 +276,51 @@ class Prediction:
     e0: np.ndarray
     Tw: np.ndarray
     t0: np.ndarray
+
+
+def in_flight_commands(sent, delays) -> np.ndarray:
+    """(D, 6) the commands that reach the actuators over the next D = max(delays) periods, k..k+D-1,
+    from ``sent`` (the last D + 1 commands sent, oldest first: u(k-D-1)..u(k-1)).  Actuator a,
+    delayed d_a periods, gets u(k+j-d_a) at k+j: sent for j < d_a; for j >= d_a it gets a command
+    not made yet (only where the delays differ), taken as u(k-1) held."""
+    D = max(delays)
+    out = np.empty((D, 6))
+    for j in range(D):
+        for a, d in enumerate(delays):
+            out[j, a] = sent[len(sent) - d + j][a] if j < d else sent[-1][a]
+    return out
+
+
+def applied_commands(sent, delays, u=None) -> np.ndarray:
+    """(6) the command each actuator applies over one period: with ``u`` None, the period that
+    just ended, k-1..k (u(k-1-d_a) of ``sent``, the last D + 1 commands sent, oldest first); with
+    ``u`` the command being sent at k, the period k..k+1 (u(k-d_a), u itself where d_a = 0)."""
+    if u is None:
+        return np.array([sent[len(sent) - 1 - d][a] for a, d in enumerate(delays)])
+    return np.array([u[a] if d == 0 else sent[len(sent) - d][a] for a, d in enumerate(delays)])
+
+
+def predict_over_delay(model: StepModel, xi0, steer0, commands, sigma=None, delta=None, u_max=None,
+                       steer_step=None) -> tuple[np.ndarray, np.ndarray]:
+    """The state the QP starts from under an actuation delay: xi (8) at k+D and the steer in force
+    (2) then, predicted with the step model from xi(k) = ``xi0`` and the steer in force now
+    ``steer0`` over the ``commands`` in flight ((D, 6), :func:`in_flight_commands`).  Each command
+    is delivered as ``sigma u + delta`` (the controller's belief; None: as commanded), within
+    ``u_max`` and the steers' rate ``steer_step`` per period (None: unlimited), as the actuators
+    would.  ``xi(j+1) = Phi xi(j) + B_xi w(j) + g``: the prediction of the QP itself, so that a
+    delayed command meets the state it was planned for."""
+    xi = np.asarray(xi0, dtype=float).copy()
+    steer = np.asarray(steer0, dtype=float)[:2].copy()
+    for c in np.asarray(commands, dtype=float):
+        w = c if sigma is None else np.asarray(sigma, dtype=float) * c + np.asarray(delta, dtype=float)
+        if steer_step is not None:
+            w = w.copy()
+            w[:2] = np.clip(w[:2], steer - steer_step, steer + steer_step)
+        if u_max is not None:
+            w = np.clip(w, -u_max, u_max)
+        xi = model.Phi @ xi + model.B_xi @ w + model.g
+        steer = w[:2].copy()
+    return xi, steer
 
 
 def predict_free(model: StepModel, xi0, rho: int, S=S_STEER) -> Prediction:

@@ -185,7 +185,7 @@ class _Recognising(BankController):
         residual = None
         steer_prev = state.steer_prev
         if ost is not None:
-            u_prev = np.asarray(obs.u_prev, dtype=float)
+            u_prev = self.applied_prev(state, obs)     # what the actuators applied over the last period
             if getattr(self.recognizer, "reads_deliverable", False):
                 # the residual against what healthy actuators could have delivered of the command
                 u_ok = self.deliverable(state, u_prev)
@@ -198,7 +198,7 @@ class _Recognising(BankController):
         # the new state from the old one's fields (the step's hot path: no dataclasses.replace)
         new = BankControllerState(observer=state.observer, recognizer=memory, weights=weights,
                                   steer_prev=steer_prev, ref_prev=state.ref_prev, disturbance=state.disturbance,
-                                  u_last=state.u_last, theta=state.theta)
+                                  u_last=state.u_last, theta=state.theta, sent=state.sent)
         return new, rec
 
     def blend_weights(self, prev, rec):

@@ -146,10 +146,10 @@ class FaultTolerantVehicleEnv(gym.Env):
         return self._shorten(parse_scenario(self._pool[i], f"family scenario {i}"))
 
     def _base_controller(self, sc):
-        from mmftc.control.registry import make_controller
+        from mmftc.sim.build import controller_for
         key = (sc.design_vehicle, sc.Ts)
         if self._base is None or self._base_key != key:
-            self._base = make_controller(self.base_name, sc.design_vehicle, sc.Ts, **self.base_params)
+            self._base = controller_for(self.base_name, sc, **self.base_params)
             self._base_key = key
         return self._base
 

@@ -10,6 +10,8 @@ One control step, every Ts, as the functions below (in this order)::
     reference model       _reference  -> R_r(k)
     controller.step       control     -> command u(k), its status and wall time
                                          (a command that is not finite: the last one held)
+    actuation delay       DelayLine   -> the command that reaches the actuators now: u(k - K)
+                                         per actuator (``[actuators] delay_steps``; K = 0: u(k))
     actuator faults       actuate     -> u_act = sigma u + Delta_u (eq. 9), then saturate:
                                          steer rate and angle, motor torque
     record one row        record
@@ -118,6 +120,37 @@ class _Noise:
     x_std: np.ndarray
     speed: float
     acceleration: float
+
+
+class DelayLine:
+    """The commands on their way to the actuators (``[actuators] delay_steps``): each actuator's
+    command reaches it ``delays[a]`` control periods after it was sent.  Before the first command
+    sent arrives, an actuator is given ``initial[a]`` (what it delivered at the start: it holds its
+    output).  With every delay 0 it passes each command through."""
+
+    def __init__(self, delays, initial):
+        self.delays = tuple(int(d) for d in delays)
+        self.depth = max(self.delays) if self.delays else 0
+        self._initial = np.array(initial, dtype=float)
+        self._idx = np.arange(len(self.delays))
+        self.reset()
+
+    def reset(self) -> None:
+        # sent[-j] is the command sent j periods before the one being pushed
+        self._sent = [self._initial.copy() for _ in range(self.depth)]
+
+    def push(self, u: np.ndarray) -> np.ndarray:
+        """Send the command u(k); returns what reaches the actuators now (u(k - K) per actuator)."""
+        if self.depth == 0:
+            return u
+        hist = self._sent + [np.asarray(u, dtype=float)]
+        out = np.array([hist[-1 - d][a] for a, d in enumerate(self.delays)])
+        self._sent = hist[1:]
+        return out
+
+    def in_flight(self) -> list[np.ndarray]:
+        """The last ``depth`` commands sent, oldest first (the ones not all delivered yet)."""
+        return [c.copy() for c in self._sent]
 
 
 def saturate(u, u_prev, limits: ActuatorLimits, Ts: float) -> np.ndarray:
@@ -358,6 +391,8 @@ class ClosedLoop:
         self.u_act_prev = np.zeros(6)
         self.u_act_prev[2:] = speed_hold_torques(sc.initial_speed, sc.target_speed(0.0), sc.vehicle)
         self.u_cmd_prev = np.zeros(6)
+        self.delay = DelayLine(sc.delay_steps, self.u_act_prev)
+        """The actuation delay (``[actuators]``): what reaches the actuators of each command sent."""
         self.held: dict[tuple[int, int], float] = {}
         sc.reset()
         self.noise = _noise(sc.spec.sensors)
@@ -413,7 +448,7 @@ class ClosedLoop:
         t, drive, fault, mode, sensed, ref = self._now
         self._now = None
         sc = self.scenario
-        u_act = actuate(fault, ctrl.u, self.u_act_prev, sc.vehicle.limits, sc.Ts)
+        u_act = actuate(fault, self.delay.push(ctrl.u), self.u_act_prev, sc.vehicle.limits, sc.Ts)
         if self.production is not None:
             self.production.after_actuation(self.s, u_act, drive.mu4)
         self.rows.append(record(self.k, t, self.s, drive, sensed, ref, self.plant.vertical_loads(self.s),
@@ -494,5 +529,21 @@ def _meta(scenario: Scenario, controller, n_planned: int, n_run: int, reason: st
         "slip_angle_rear_limit": veh.stability.slip_angle_rear,
         "sideslip_limit": veh.stability.sideslip,
         "mode_switch_times": scenario.faults.modes.switch_times if scenario.faults.modes else [],
+        **_delay_meta(scenario, controller),
         **({"sensors": "production", "mu_assumed": scenario.mu_assumed} if scenario.spec.sensors.production else {}),
     }
+
+
+def _delay_meta(scenario: Scenario, controller) -> dict:
+    """The actuation delay of the run and the one the controller compensates, where either is not
+    zero (a run without delay has the metadata it had before delays existed)."""
+    plant = tuple(scenario.delay_steps)
+    ctrl = getattr(controller, "delay_steps", None)
+    ctrl = tuple(ctrl) if isinstance(ctrl, (tuple, list)) else ctrl
+    if not any(plant) and not ctrl:
+        return {}
+    out: dict = {"delay_steps": plant[0] if len(set(plant)) == 1 else list(plant)}
+    if ctrl is not None:
+        out["controller_delay_steps"] = list(ctrl) if isinstance(ctrl, tuple) else ctrl
+        out["delay_mismatch"] = (ctrl if isinstance(ctrl, tuple) else (ctrl,) * len(plant)) != plant
+    return out

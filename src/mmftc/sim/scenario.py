@@ -47,6 +47,9 @@ field names say so), everything else SI.  Example (the shipped files are in
     seed = 1                     #   noise (gamma = 0.002, kappa = 0.001, ...); "production":
     yaw_rate = { bias = 0.0 }    #   a series car's sensors and the state estimator
 
+    [actuators]                  # optional: an actuation delay (docs/scenarios.md)
+    delay_steps = 1              #   each command applied 1 control period late (0..5)
+
     [plant]                      # optional: an FMU as the plant (docs/interop.md)
     fmu = "car.fmu"              # relative to this file
     inputs = { T_fl = "torque_fl" }      # mmftc quantity -> FMU variable (default: the same name)
@@ -69,8 +72,8 @@ from pydantic_core import PydanticCustomError
 
 from mmftc.errors import UnknownNameError, UserInputError, format_validation_error
 from mmftc.faults import FaultEvent, FaultPlan, ModeSchedule, resolve_actuators
-from mmftc.params import (FRONT_AND_REAR_STEER, LAYOUTS, TYRE_SETS, Vehicle, check_friction, override,
-                          vehicle_preset)
+from mmftc.params import (FRONT_AND_REAR_STEER, LAYOUTS, MAX_DELAY_STEPS, TYRE_SETS, Vehicle, check_friction,
+                          override, vehicle_preset)
 from mmftc.sensing.sensors import SensorSet, sensor_set
 from mmftc.sim import manoeuvres
 from mmftc.userfiles import read_user_toml
@@ -326,6 +329,40 @@ class PlantSpec(_Spec):
         return self
 
 
+def _delay(v):
+    if (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v != int(v)
+            or not 0 <= v <= MAX_DELAY_STEPS):
+        raise PydanticCustomError("delay_steps", "must be an integer in 0..{hi} (control periods)",
+                                  {"hi": MAX_DELAY_STEPS})
+    return int(v)
+
+
+DelaySteps = Annotated[int, BeforeValidator(_delay)]
+"""An actuation delay in control periods: an integer in 0..MAX_DELAY_STEPS (a float with no
+fraction is taken as the integer)."""
+
+
+class ActuatorSpec(_Spec):
+    """``[actuators]``: how the commands reach the actuators.  ``delay_steps`` K: each command
+    reaches the actuators K control periods after the controller sent it (an ECU that applies a
+    command at its next tick, a bus's latency, a parallel co-simulation master); the steer and the
+    motor groups can have their own (``steer_delay_steps``, ``motor_delay_steps``; absent: K).
+    Until the first command arrives the actuators hold what they delivered at the start."""
+
+    delay_steps: DelaySteps = Field(0, description="control periods, 0..5")
+    steer_delay_steps: DelaySteps | None = Field(None, description="the steers' delay, control periods "
+                                                                  "(default: delay_steps)")
+    motor_delay_steps: DelaySteps | None = Field(None, description="the motors' delay, control periods "
+                                                                  "(default: delay_steps)")
+
+    @property
+    def per_actuator(self) -> tuple[int, ...]:
+        """The delay of each actuator, in ``params.ACTUATORS`` order (two steers, four motors)."""
+        s = self.delay_steps if self.steer_delay_steps is None else self.steer_delay_steps
+        m = self.delay_steps if self.motor_delay_steps is None else self.motor_delay_steps
+        return (s, s, m, m, m, m)
+
+
 class ModeSpec(_Spec):
     start: Time = Field(description="s")
     mode: Int = Field(ge=1, le=8)
@@ -355,6 +392,7 @@ class ScenarioSpec(_Spec):
     faults: list[FaultSpec] = Field(default_factory=list, max_length=MAX_EVENTS)
     sensors: SensorSpec = Field(default_factory=SensorSpec)
     plant: PlantSpec | None = None
+    actuators: ActuatorSpec = Field(default_factory=ActuatorSpec)
     controller: ControllerSpec = Field(default_factory=ControllerSpec)
 
     @model_validator(mode="after")
@@ -458,6 +496,11 @@ class Scenario:
         if not spec.production:
             return None
         return float(self.design_vehicle.tyre.mu if spec.mu_assumed is None else spec.mu_assumed)
+
+    @property
+    def delay_steps(self) -> tuple[int, ...]:
+        """Each actuator's actuation delay, control periods (``[actuators]``)."""
+        return self.spec.actuators.per_actuator
 
     @property
     def driver_needs_state(self) -> bool:
@@ -583,6 +626,16 @@ def with_sensors(scenario: Scenario, set_name: str) -> Scenario:
     except ValidationError as e:
         raise UserInputError(format_validation_error(e, scenario.source, "sensors")) from None
     return build_scenario(scenario.spec.model_copy(update={"sensors": sensors}), scenario.source)
+
+
+def with_delay(scenario: Scenario, delay_steps: int) -> Scenario:
+    """The same scenario with every actuator's command delayed ``delay_steps`` control periods
+    (``[actuators] delay_steps``, replacing any per-group delays it had)."""
+    try:
+        act = ActuatorSpec(delay_steps=delay_steps)
+    except ValidationError as e:
+        raise UserInputError(format_validation_error(e, scenario.source, "actuators")) from None
+    return build_scenario(scenario.spec.model_copy(update={"actuators": act}), scenario.source)
 
 
 def parse_scenario(data: dict, source: str = "<memory>") -> Scenario:
