@@ -403,8 +403,11 @@ class BankController(StatefulController):
     def _torque_step(self, u, obs: Observation, ctx, info: dict) -> np.ndarray:
         """The supervisor's last stage: a wheel torque moves by at most ``torque_step`` x what its
         tyre passes on within a sample (a reversal beyond the grip spins the wheel before the
-        prediction sees it); ``supervisor_torque_step_limited`` in ``info``."""
-        step = self.supervisor.torque_step
+        prediction sees it), divided by 1 + D under an actuation delay of D periods;
+        ``supervisor_torque_step_limited`` in ``info``."""
+        # under an actuation delay of D periods a wheel's slip answers a torque step D periods later
+        # than the prediction made for it: the same change spread over D + 1 samples
+        step = self.supervisor.torque_step / (1 + self._D)
         limited = False
         if step > 0.0 and ctx.umax is not None:
             prev = obs.u_prev
