@@ -261,8 +261,10 @@ def test_two_exported_fmus_closed_by_an_fmpy_master_match_the_native_loop(plant_
     sc1 = parse_scenario({**d, "actuators": {"delay_steps": 1}})
     native1 = simulate(sc1, make_controller("mmftcs", sc1.vehicle, sc1.Ts, delay_steps=1))
     assert native1.meta["delay_steps"] == 1 and native1.meta["delay_mismatch"] is False
-    for plant_first in (False, True):
-        jac = _master(plant_fmu, ctrl_fmu, sc1, parallel=True, plant_first=plant_first, start={"delay_steps": 1})
+    told = tmp_path / "mmftcs-delay1.fmu"          # as a user exports it for a parallel master
+    assert main(["export-fmu", "--controller", "mmftcs", "--set", "delay_steps=1", "--out", str(told)]) == 0
+    for plant_first, fmu, start in ((False, told, None), (True, ctrl_fmu, {"delay_steps": 1})):
+        jac = _master(plant_fmu, fmu, sc1, parallel=True, plant_first=plant_first, start=start)
         np.testing.assert_allclose(jac, native1["gamma"], rtol=0, atol=1e-6, err_msg=f"plant first {plant_first}")
     # the same parallel master with a controller not told of the delay is what the issue measured
     untold = _master(plant_fmu, ctrl_fmu, sc1, parallel=True)
