@@ -179,3 +179,16 @@ def test_the_supervisors_torque_step_is_spread_over_the_delay():
         u = c._torque_step(np.r_[0.0, 0.0, 1000.0, -1000.0, 50.0, 0.0], obs, SimpleNamespace(umax=umax), info)
         np.testing.assert_allclose(u[2:], [room, -room, 50.0, 0.0])
         assert info["supervisor_torque_step_limited"] == 1.0
+
+
+def test_fault_costs_are_paired_within_one_delay():
+    """Runs that differ only in delay_steps are different scenarios: each controller's fault cost
+    is compared with mpc's at the same delay (their scenario_key differs), never across."""
+    from mmftc.campaign.summary import fault_cost_ratios
+    rows = []
+    for key, mpc_cost, own in (("d0", 0.01, 0.002), ("d1", 0.04, 0.02)):
+        for c, cost in (("mpc", mpc_cost), ("mmftcs", own)):
+            rows.append({"controller": c, "family": "f", "scenario": "s", "speed": 20.0, "mu": None, "seed": None,
+                         "scenario_key": key, "fault_kind": "mode", "fault_actuators": None, "fault_magnitude": None,
+                         "fault_onset": 1.0, "mode": 2, "fault_cost_rms": cost})
+    np.testing.assert_allclose(sorted(fault_cost_ratios(rows)["mmftcs"]), [0.2, 0.5])

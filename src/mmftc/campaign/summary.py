@@ -133,21 +133,19 @@ def with_fault_costs(rows: list[dict]) -> list[dict]:
 
 def fault_cost_ratios(rows: list[dict], reference: str = "mpc") -> dict[str, np.ndarray]:
     """Per controller, its fault cost over ``reference``'s on the same scenario (paired by
-    everything but the controller), where the reference's cost exceeds MPC_COST_FLOOR."""
+    everything but the controller: the family and :func:`_pair_key`, so that runs that differ
+    only in an axis such as ``delay_steps`` are not mixed), where the reference's cost exceeds
+    MPC_COST_FLOOR."""
     ref = {}
     for r in rows:
         if r.get("controller") == reference and r.get("fault_cost_rms") is not None:
-            ref[(r.get("family"), r.get("scenario"), r.get("speed"), r.get("mu"), r.get("seed"),
-                 r.get("fault_kind"), str(r.get("fault_actuators")), r.get("fault_magnitude"),
-                 r.get("fault_onset"), r.get("mode"))] = r["fault_cost_rms"]
+            ref[(r.get("family"),) + _pair_key(r)] = r["fault_cost_rms"]
     out: dict[str, list] = defaultdict(list)
     for r in rows:
         c = r.get("fault_cost_rms")
         if c is None:
             continue
-        m = ref.get((r.get("family"), r.get("scenario"), r.get("speed"), r.get("mu"), r.get("seed"),
-                     r.get("fault_kind"), str(r.get("fault_actuators")), r.get("fault_magnitude"),
-                     r.get("fault_onset"), r.get("mode")))
+        m = ref.get((r.get("family"),) + _pair_key(r))
         if m is not None and m > MPC_COST_FLOOR:
             out[r["controller"]].append(c / m)
     return {k: np.array(v) for k, v in out.items()}
