@@ -480,7 +480,7 @@ def _campaign_progress(stream=None):
 
 
 def cmd_campaign(args: argparse.Namespace) -> int:
-    from mmftc.campaign import Campaign, load_campaign_file, write_summary
+    from mmftc.campaign import Campaign, load_campaign_file
 
     from mmftc.campaign.runner import check_scheduler_address
 
@@ -527,7 +527,9 @@ def cmd_campaign(args: argparse.Namespace) -> int:
               f"{camp.runs_dir}; results.parquet not written: run the same command again", file=sys.stderr)
         return 1
     written = camp.write_table(csv=args.csv, rows=rows)
-    s, more = write_summary(rows, Path(args.out), spec.name, counts, figures=not args.no_figures)
+    from mmftc.campaign.report import load_folder, write_outputs
+    rows = load_folder(args.out)[0]      # the table's rows: what campaign-report reads, so it rebuilds the same
+    s, more = write_outputs(rows, Path(args.out), spec.name, counts, figures=not args.no_figures)
     written += more
     print(f"{len(rows)} runs written ({counts['ran']} run now in {counts['wall_s']:.1f} s, "
           f"{counts['skipped']} already done), {s['failed']} failed")
@@ -536,6 +538,18 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         share = "-" if st["stable_share"] is None else f"{st['stable_share']:.3f}"
         print(f"  {c:<12} stable {share}, yaw-rate error max p50 {y.get('p50', float('nan')):.4g} "
               f"p90 {y.get('p90', float('nan')):.4g} rad/s")
+    for p in written:
+        print(f"  wrote {p}")
+    return 0
+
+
+def cmd_campaign_report(args: argparse.Namespace) -> int:
+    """Rebuild a campaign folder's summary, figures and summary.html from its rows (nothing is run)."""
+    from mmftc.campaign.report import load_folder, write_outputs
+
+    rows, name, wall = load_folder(args.folder)
+    s, written = write_outputs(rows, Path(args.folder), name, wall)
+    print(f"campaign {name}: {len(rows)} rows read, nothing run")
     for p in written:
         print(f"  wrote {p}")
     return 0
@@ -688,6 +702,11 @@ def build_parser() -> argparse.ArgumentParser:
                     "campaign whole, and start afresh")
     cp.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     cp.set_defaults(func=cmd_campaign)
+
+    cr = sub.add_parser("campaign-report", help="rebuild a campaign folder's figures and summary.html from its "
+                                               "rows (nothing is run)")
+    cr.add_argument("folder", help="a campaign's output folder (finished, or partial)")
+    cr.set_defaults(func=cmd_campaign_report)
 
     s = sub.add_parser("scenarios", help="list the shipped scenarios")
     s.set_defaults(func=cmd_scenarios)

@@ -9,6 +9,8 @@ and ``/dev/zero`` never fills the memory.
 
 from __future__ import annotations
 
+import json
+import math
 import os
 import stat
 import tomllib
@@ -104,3 +106,57 @@ def parse_toml_text(text: str, source: str) -> dict:
 def read_user_toml(path, what: str = "scenario") -> dict:
     """A regular UTF-8 TOML file of sane size and depth, as a dict."""
     return parse_toml_text(read_user_text(path, what), str(path))
+
+
+def _toml_key(k: str) -> str:
+    import re
+
+    return k if re.fullmatch(r"[A-Za-z0-9_-]+", k) else json.dumps(k)
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "nan"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v, ensure_ascii=False)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{_toml_key(str(k))} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    raise TypeError(f"dump_toml: a {type(v).__name__} has no TOML form")
+
+
+def dump_toml(data: dict) -> str:
+    """``data`` (what ``tomllib`` reads: tables, arrays, strings, numbers, booleans) as TOML text
+    that reads back to the same dict: scalars and arrays first, then each table, then each array
+    of tables (how a scenario file is written; a campaign report writes its worst runs so)."""
+    def table(d: dict, path: tuple[str, ...], out: list[str]) -> None:
+        plain = {k: v for k, v in d.items() if not isinstance(v, dict)
+                 and not (isinstance(v, list) and v and all(isinstance(x, dict) for x in v))}
+        for k, v in plain.items():
+            out.append(f"{_toml_key(str(k))} = {_toml_value(v)}")
+        for k, v in d.items():
+            if isinstance(v, dict):
+                name = ".".join(_toml_key(str(p)) for p in path + (k,))
+                out.append("")
+                out.append(f"[{name}]")
+                table(v, path + (k,), out)
+        for k, v in d.items():
+            if isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
+                name = ".".join(_toml_key(str(p)) for p in path + (k,))
+                for item in v:
+                    out.append("")
+                    out.append(f"[[{name}]]")
+                    table(item, path + (k,), out)
+
+    lines: list[str] = []
+    table(data, (), lines)
+    return "\n".join(lines).lstrip("\n") + "\n"

@@ -125,6 +125,8 @@ class Campaign:
                  warn: Callable[[str], None] | None = None):
         self.spec = spec
         self.out = Path(out)
+        self.folder = Path(folder).resolve()
+        """The spec's folder (base scenario files are relative to it)."""
         self.runs = expand(spec, folder)
         self.hash = spec_hash(spec)
         self.runs_dir = self.out / "runs"
@@ -155,7 +157,8 @@ class Campaign:
             except FileNotFoundError:
                 pass
         atomic_write_json(manifest, {"name": self.spec.name, "spec_hash": self.hash,
-                                     "spec": self.spec.model_dump(), "n_runs": len(self.runs),
+                                     "spec": self.spec.model_dump(), "spec_folder": str(self.folder),
+                                     "n_runs": len(self.runs),
                                      "runs": [r.params for r in self.runs]})
 
     def row_path(self, run: Run) -> Path:

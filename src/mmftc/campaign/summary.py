@@ -16,9 +16,9 @@ Written from the rows alone (``DIR/runs/*.json`` or ``results.parquet``):
   ``supervisor_intervention_share`` is the share of runs with ``supervisor_interventions`` > 0
   (a row without that column, from a campaign before it, counts as 0);
 * ``summary.md`` -- the same as tables;
+* ``summary.html`` and the paired figures -- ``mmftc.campaign.report``;
 * ``figures/yaw_rate_error.png`` -- the distribution of the largest yaw-rate error per
-  controller, ``figures/stable_vs_magnitude.png`` -- the stable share against the fault
-  magnitude for each fault kind with magnitudes, and ``figures/in_stable_range.png`` -- the
+  controller, and ``figures/in_stable_range.png`` -- the
   share of runs in the stable range per family and controller, with the runs less stable
   than mpc's twin.
 """
@@ -131,11 +131,10 @@ def with_fault_costs(rows: list[dict]) -> list[dict]:
     return out
 
 
-def fault_cost_ratios(rows: list[dict], reference: str = "mpc") -> dict[str, np.ndarray]:
-    """Per controller, its fault cost over ``reference``'s on the same scenario (paired by
-    everything but the controller: the family and :func:`_pair_key`, so that runs that differ
-    only in an axis such as ``delay_steps`` are not mixed), where the reference's cost exceeds
-    MPC_COST_FLOOR."""
+def paired_costs(rows: list[dict], reference: str = "mpc") -> dict[str, list[tuple[dict, float]]]:
+    """Per controller, each of its faulty runs with a fault cost, paired with ``reference``'s fault
+    cost on the same scenario and fault (the family and :func:`_pair_key`): (row, reference cost);
+    runs without such a twin are left out."""
     ref = {}
     for r in rows:
         if r.get("controller") == reference and r.get("fault_cost_rms") is not None:
@@ -146,9 +145,18 @@ def fault_cost_ratios(rows: list[dict], reference: str = "mpc") -> dict[str, np.
         if c is None:
             continue
         m = ref.get((r.get("family"),) + _pair_key(r))
-        if m is not None and m > MPC_COST_FLOOR:
-            out[r["controller"]].append(c / m)
-    return {k: np.array(v) for k, v in out.items()}
+        if m is not None:
+            out[r["controller"]].append((r, m))
+    return dict(out)
+
+
+def fault_cost_ratios(rows: list[dict], reference: str = "mpc") -> dict[str, np.ndarray]:
+    """Per controller, its fault cost over ``reference``'s on the same scenario (paired by
+    everything but the controller: the family and :func:`_pair_key`, so that runs that differ
+    only in an axis such as ``delay_steps`` are not mixed), where the reference's cost exceeds
+    MPC_COST_FLOOR."""
+    return {c: np.array([r["fault_cost_rms"] / m for r, m in v if m > MPC_COST_FLOOR])
+            for c, v in paired_costs(rows, reference).items()}
 
 
 def _pair_key(r: dict) -> tuple:
@@ -169,7 +177,7 @@ def _flag(v) -> bool | None:
     return bool(v)
 
 
-def _mpc_in_range(rows: list[dict], reference: str = "mpc") -> dict[tuple, bool] | None:
+def mpc_in_range(rows: list[dict], reference: str = "mpc") -> dict[tuple, bool] | None:
     """Per pair key, whether ``reference``'s finished run stayed in the stable range; None when
     the campaign has no run of ``reference``."""
     ref = [r for r in rows if r.get("controller") == reference]
@@ -183,16 +191,16 @@ def less_stable_than_mpc_runs(rows: list[dict], reference: str = "mpc",
                               twins: dict[tuple, bool] | None = None) -> list[dict] | None:
     """The finished runs, of any controller but ``reference``, that left the stable range where
     ``reference``'s twin (the same scenario and fault) stayed in it; None when the campaign has no
-    run of ``reference``.  ``twins``: :func:`_mpc_in_range` of the whole campaign, when ``rows``
+    run of ``reference``.  ``twins``: :func:`mpc_in_range` of the whole campaign, when ``rows``
     are a part of it."""
-    twins = _mpc_in_range(rows, reference) if twins is None else twins
+    twins = mpc_in_range(rows, reference) if twins is None else twins
     if twins is None:
         return None
     return [r for r in rows if r.get("controller") != reference and r.get("status") == "ok"
             and _flag(r.get("in_stable_range")) is False and twins.get(_pair_key(r)) is True]
 
 
-def _less_stable_counts(rows: list[dict], twins: dict[tuple, bool] | None,
+def less_stable_counts(rows: list[dict], twins: dict[tuple, bool] | None,
                         controllers, reference: str = "mpc") -> dict[str, int | None]:
     """Per controller, how many of ``rows`` are less stable than ``reference``'s twin."""
     if twins is None:
@@ -217,9 +225,9 @@ def summarise(rows: list[dict], name: str = "") -> dict:
         by_c[r["controller"]].append(r)
         by_fc[r.get("family", "")][r["controller"]].append(r)
     ratios = fault_cost_ratios(rows)
-    twins = _mpc_in_range(rows)
+    twins = mpc_in_range(rows)
     controllers = {c: _stats(rs) for c, rs in by_c.items()}
-    less = _less_stable_counts(rows, twins, controllers)
+    less = less_stable_counts(rows, twins, controllers)
     for c, st in controllers.items():
         st["fault_cost_ratio_vs_mpc"] = _pcts(ratios.get(c, np.zeros(0)), (50, 90), top=False)
         st["less_stable_than_mpc"] = less[c]
@@ -227,7 +235,7 @@ def summarise(rows: list[dict], name: str = "") -> dict:
     for f, d in by_fc.items():
         frows = [r for rs in d.values() for r in rs]
         fr = fault_cost_ratios(frows)
-        fless = _less_stable_counts(frows, twins, d)
+        fless = less_stable_counts(frows, twins, d)
         by_family[f] = {c: _family_stats(rs) | {"fault_cost_ratio_vs_mpc": _pcts(fr.get(c, np.zeros(0)), (50, 90),
                                                                                   top=False),
                                                 "less_stable_than_mpc": fless[c]}
@@ -338,7 +346,8 @@ def summary_markdown(s: dict, wall: dict | None = None) -> str:
                 lines.append(f"| {key} | {c} | {st['runs']} | {_fmt(st['stable_share'], '.3f')} | "
                              f"{_fmt(p['yaw_rate_error_rms'])} | {_fmt(p['yaw_rate_steady_error'], '.3%')} | "
                              f"{_fmt(p['mode_accuracy'], '.3f')} |")
-    lines += ["", "![yaw-rate error](figures/yaw_rate_error.png)", "",
+    lines += ["", "The whole report, with the paired figures and the worst runs: [summary.html](summary.html).",
+              "", "![yaw-rate error](figures/yaw_rate_error.png)", "",
               "![stable share against fault magnitude](figures/stable_vs_magnitude.png)", "",
               "![in stable range share per family](figures/in_stable_range.png)", ""]
     return "\n".join(lines)
@@ -365,41 +374,7 @@ def plot_summary(rows: list[dict], folder: Path) -> list[Path]:
     ax.set_title(f"Yaw-rate error over {len(rows)} runs (whiskers 1–99 %)")
     ax.grid(True, which="both", alpha=0.3)
     p = folder / "yaw_rate_error.png"
-    _save(fig, p)
-    written.append(p)
-
-    kinds = sorted({r.get("fault_kind") for r in rows
-                    if r.get("fault_magnitude") is not None and r.get("fault_kind")})
-    ncol = max(1, len(kinds))
-    fig, axes = plt.subplots(2, ncol, figsize=(4.4 * ncol, 6.4), squeeze=False, sharex="col")
-    for j, kind in enumerate(kinds or [None]):
-        top, bottom = axes[0][j], axes[1][j]
-        if kind is None:
-            top.text(0.5, 0.5, "no fault magnitudes in this campaign", ha="center", va="center")
-            continue
-        for ci, c in enumerate(controllers):
-            sel = [r for r in rows if r["controller"] == c and r.get("fault_kind") == kind
-                   and r.get("status") == "ok" and r.get("fault_magnitude") is not None]
-            mags = sorted({r["fault_magnitude"] for r in sel})
-            at = [[r for r in sel if r["fault_magnitude"] == m] for m in mags]
-            col = f"C{ci}"
-            top.plot(mags, [np.mean([bool(r["stable"]) for r in g]) for g in at], marker="o", color=col,
-                     label=f"{c}: stable")
-            top.plot(mags, [np.mean([bool(r.get("in_stable_range")) for r in g]) for g in at], marker="s",
-                     ls="--", color=col, label=f"{c}: in stable range")
-            bottom.plot(mags, [np.median([r["yaw_rate_error_max"] for r in g]) for g in at], marker="o",
-                        color=col, label=c)
-        top.set_title(kind.replace("_", " "))
-        bottom.set_xlabel("σ (1 = healthy)" if kind == "loss_of_effectiveness" else "magnitude (SI)")
-        top.set_ylim(-0.05, 1.05)
-        top.grid(True, alpha=0.3)
-        bottom.grid(True, alpha=0.3)
-    axes[0][0].set_ylabel("share of runs")
-    axes[1][0].set_ylabel("median largest |γ − γ_r| (rad/s)")
-    if axes[0][0].get_legend_handles_labels()[0]:
-        axes[0][0].legend(fontsize=7)
-    p = folder / "stable_vs_magnitude.png"
-    _save(fig, p)
+    save_figure(fig, p)
     written.append(p)
 
     p = folder / "in_stable_range.png"
@@ -417,7 +392,7 @@ def plot_in_stable_range(rows: list[dict], path: Path, controllers: list[str] | 
 
     controllers = controllers or list(dict.fromkeys(r["controller"] for r in rows))
     families = list(dict.fromkeys(r.get("family", "") for r in rows))
-    twins = _mpc_in_range(rows)
+    twins = mpc_in_range(rows)
     width = 0.8 / max(1, len(controllers))
     fig, ax = plt.subplots(figsize=(max(6.0, 0.5 * len(families) * len(controllers) + 2.0), 4.2))
     x = np.arange(len(families))
@@ -427,7 +402,7 @@ def plot_in_stable_range(rows: list[dict], path: Path, controllers: list[str] | 
             rs = [r for r in rows if r.get("family", "") == f and r["controller"] == c]
             sh = _share(rs, "in_stable_range")
             shares.append(np.nan if sh is None else sh)
-            less.append(_less_stable_counts(rs, twins, [c])[c])
+            less.append(less_stable_counts(rs, twins, [c])[c])
         xs = x + (ci - (len(controllers) - 1) / 2) * width
         ax.bar(xs, shares, width, label=c, color=f"C{ci}")
         for xi, sh, n in zip(xs, shares, less):
@@ -440,10 +415,10 @@ def plot_in_stable_range(rows: list[dict], path: Path, controllers: list[str] | 
     ax.set_title("In the stable range per family (numbers: runs out of it whose mpc twin stays in)", fontsize=9)
     ax.grid(True, axis="y", alpha=0.3)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
-    _save(fig, path)
+    save_figure(fig, path)
 
 
-def _save(fig, path: Path) -> None:
+def save_figure(fig, path: Path) -> None:
     import os
 
     import matplotlib.pyplot as plt
@@ -456,7 +431,8 @@ def _save(fig, path: Path) -> None:
 
 def write_summary(rows: list[dict], out: Path, name: str, wall: dict | None = None,
                   figures: bool = True) -> tuple[dict, list[Path]]:
-    """Write summary.json, summary.md and the figures; returns the summary and the paths."""
+    """Write summary.json, summary.md and the summary's figures; returns the summary and the paths
+    (``mmftc.campaign.report.write_outputs`` adds the report: what ``mmftc campaign`` writes)."""
     s = summarise(rows, name)
     if wall:
         s["last_session"] = wall
