@@ -515,3 +515,93 @@ def test_compute_metrics_on_an_empty_record_gives_nulls():
     assert all(m[k] is None for k in METRIC_KEYS)
     r = run_metrics(empty)
     assert r["stable"] is None and r["in_stable_range"] is None and r["qp_fallbacks"] == 0
+
+
+# ---- issue 29: the second round ----------------------------------------------------------------
+
+def test_a_row_with_a_null_or_nan_metric_is_named_and_run_again(tmp_path, capsys):
+    spec = _write(tmp_path / "c.toml", CAMPAIGN)
+    out = tmp_path / "o"
+    args = ["campaign", str(spec), "--out", str(out), "-q", "--workers", "1", "--no-figures"]
+    assert main(args) == 0
+    before = {r["run_id"]: r for r in pq.read_table(out / "results.parquet").to_pylist()}
+    a, b, *_ = sorted((out / "runs").glob("*.json"))
+    ra, rb = json.loads(a.read_text()), json.loads(b.read_text())
+    ra["yaw_rate_error_rms"] = None
+    a.write_text(json.dumps(ra))
+    b.write_text(json.dumps(rb).replace(f'"sideslip_max": {json.dumps(rb["sideslip_max"])}', '"sideslip_max": NaN'))
+    capsys.readouterr()
+    assert main(args) == 0
+    err = capsys.readouterr().err
+    assert "2 row file(s)" in err and a.name in err and b.name in err
+    assert "yaw_rate_error_rms is null" in err and "sideslip_max is nan" in err
+    after = {r["run_id"]: r for r in pq.read_table(out / "results.parquet").to_pylist()}
+    for p, key in ((a, "yaw_rate_error_rms"), (b, "sideslip_max")):
+        assert after[p.stem][key] == pytest.approx(before[p.stem][key], rel=1e-12)
+
+
+def test_workers_do_not_outlive_a_killed_campaign(tmp_path):
+    psutil = pytest.importorskip("psutil")
+    sys.path.insert(0, str(ROOT / "tests"))
+    from test_campaign import SLOW, _start, _wait_for_rows
+    spec = _write(tmp_path / "c.toml", SLOW)
+    out = tmp_path / "o"
+    proc = _start(spec, out)
+    _wait_for_rows(out, 2, proc)
+    kids = psutil.Process(proc.pid).children(recursive=True)
+    workers = [k for k in kids if "multiprocessing-fork" in " ".join(k.cmdline())]
+    assert workers
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=10)
+    t0 = time.monotonic()
+    alive = workers
+    while alive and time.monotonic() - t0 < 5.0:      # measured 0.11 s here (docs/campaigns.md)
+        alive = [w for w in alive if w.is_running() and w.status() != psutil.STATUS_ZOMBIE]
+        time.sleep(0.05)
+    for w in alive:
+        w.kill()
+    assert not alive, f"{len(alive)} worker(s) still alive {time.monotonic() - t0:.1f} s after the kill"
+
+
+@pytest.mark.parametrize("bad,needle", [
+    ("short", "the state has shape (13,)"), ("dt_neg", "dt = -0.05 is not allowed"),
+    ("dt_nan", "dt = nan is not allowed"), ("u", "the input has shape (5,)"), ("mu", "mu = [1. 1.] is not allowed"),
+    ("mu_neg", "mu = -1.0 is not allowed"), ("batch_u", "the input has shape (3, 5)"),
+])
+def test_plant_step_refuses_what_it_cannot_integrate(bad, needle):
+    from mmftc.params import vehicle_preset
+    from mmftc.vehicle.plant import Plant
+    p = Plant(vehicle_preset())
+    s, u = p.initial_state(20.0), np.zeros(6)
+    args = {"short": (s[:-1], u, 1.0, 0.05), "dt_neg": (s, u, 1.0, -0.05), "dt_nan": (s, u, 1.0, float("nan")),
+            "u": (s, u[:5], 1.0, 0.05), "mu": (s, u, [1.0, 1.0], 0.05), "mu_neg": (s, u, -1.0, 0.05),
+            "batch_u": (np.tile(s, (3, 1)), np.zeros((3, 5)), 1.0, 0.05)}[bad]
+    with pytest.raises(ValueError) as e:
+        p.step(*args)
+    assert needle in str(e.value) and "Plant.step" in str(e.value)
+    assert p.step(s, u, 1.0, 0.05).shape == s.shape                 # the good call still works
+    assert p.step(np.tile(s, (3, 1)), u, [1.0, 0.9, 1.0, 0.9], 0.05).shape == (3, s.size)
+
+
+def test_simulate_refuses_a_controller_built_for_another_layout():
+    from mmftc.control.registry import make_controller
+    from mmftc.params import vehicle_preset
+    from mmftc.sim.loop import simulate
+    sc = load_scenario("step-steer-20")
+    front_only = vehicle_preset("ddev-midsize", "dry", "front-steer-only")
+    with pytest.raises(UserInputError, match="built for the 'front-steer-only' layout but the scenario's car has "
+                                             "'front-and-rear-steer'"):
+        simulate(sc, make_controller("mpc", front_only, sc.Ts))
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["run", "step-steer-20", "--controller", "mpc", "--set", "horizon=2", "--set", "horizon=3"],
+     "--set horizon is given twice"),
+    (["paper", "--controllers", "mpc", "--set", "mpc:horizon=2", "--set", "mpc:horizon=4", "--steps", "2"],
+     "--set horizon is given twice"),
+    (["paper", "--controllers", "", "--steps", "2"], "--controllers '' names no controller"),
+    (["paper", "--controllers", "passive,passive", "--steps", "2"], "names passive more than once"),
+])
+def test_the_command_line_refuses_duplicates_and_empty_lists(argv, needle, tmp_path, capsys):
+    _one_line_exit_2(argv + ["--out", str(tmp_path / "o")], capsys, needle)
+    assert not (tmp_path / "o").exists()

@@ -76,10 +76,18 @@ def _progress_bar(label: str, stream=None):
     return update
 
 
-def _controller_names(text: str) -> list[str]:
-    """Comma-separated controller names, each checked against the registry."""
-    from mmftc.control.registry import check_controller_names
-    return check_controller_names(c.strip() for c in text.split(",") if c.strip())
+def _controller_names(text: str, option: str = "--controllers") -> list[str]:
+    """Comma-separated controller names, each checked against the registry; none, or one named
+    twice, is a UserInputError."""
+    from mmftc.control.registry import check_controller_names, controller_names
+    names = [c.strip() for c in text.split(",") if c.strip()]
+    if not names:
+        raise UserInputError(f"{option} {text!r} names no controller; allowed: a comma-separated list of "
+                             f"{', '.join(controller_names())}")
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise UserInputError(f"{option} {text!r} names {', '.join(twice)} more than once; give each controller once")
+    return check_controller_names(names)
 
 
 def _settings_for(names: list[str], settings: list[str]) -> dict[str, dict]:
@@ -177,7 +185,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
 
     from mmftc.sim.scenario import MAX_STEPS
 
-    names = _controller_names(args.controllers) if args.controllers else list(CONTROLLERS)
+    names = _controller_names(args.controllers) if args.controllers is not None else list(CONTROLLERS)
     params = _settings_for(names, args.set)
     if args.steps is not None and not 1 <= args.steps <= MAX_STEPS:
         raise UserInputError(f"--steps = {args.steps} is not allowed: must be in [1, {MAX_STEPS}]")

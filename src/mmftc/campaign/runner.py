@@ -45,7 +45,7 @@ MAX_ROW_BYTES = 1_000_000
 """A row file larger than this is damaged (a row is ~3 kB)."""
 SCHEDULER_TIMEOUT = 5.0
 """Seconds to wait for a Dask scheduler to connect and answer."""
-PARENT_POLL_S = 0.5
+PARENT_POLL_S = 0.1
 """How often a local worker checks that the campaign process is still there, s."""
 
 
@@ -79,6 +79,12 @@ def execute_run(run: Run | dict) -> dict:
     return _plain(row)
 
 
+ALWAYS_MEASURED = ("yaw_rate_error_max", "yaw_rate_error_rms", "alpha_f_error_max", "sideslip_max", "slip_ratio_max",
+                   "slip_ratio_violation_s", "torque_limit_violation_s", "controller_step_us_median")
+"""The metrics every finished run with at least one sample has (the others, such as ``mode_accuracy``,
+are null where they do not apply)."""
+
+
 def check_row(row, run: Run) -> str | None:
     """Why ``row`` (read from ``runs/<run_id>.json``) is not a valid row of ``run``, or None: it
     must be a JSON object with this run's id and axis values, a status ``ok`` or ``failed``,
@@ -103,6 +109,13 @@ def check_row(row, run: Run) -> str | None:
         bad = [k for k in METRIC_KEYS if row[k] is not None and not isinstance(row[k], (int, float))]
         if bad:
             return f"{bad[0]} is not a number"
+        empty = [k for k in ALWAYS_MEASURED if row.get(k) is None]
+        if empty and (row.get("steps_run") or 0) > 0:
+            return f"{empty[0]} is null (a finished run always has it)"
+    # the campaign writes NaN and infinities as null (_plain): one in a row file is damage
+    odd = [k for k, v in row.items() if isinstance(v, float) and not math.isfinite(v)]
+    if odd:
+        return f"{odd[0]} is {row[odd[0]]!r} (a row holds no NaN or infinity)"
     return None
 
 
@@ -285,16 +298,36 @@ def _worker_init() -> None:
         os.environ.setdefault(k, v)
 
 
+def _die_with_parent() -> None:
+    """Linux: ask the kernel to SIGKILL this process when the campaign process dies
+    (``prctl(PR_SET_PDEATHSIG)``; a worker writes no file, so nothing is lost), so that no worker
+    outlives a ``kill -9`` of the campaign, even one busy in compiled code that holds the GIL and
+    keeps the watch thread of :func:`_local_worker_init` from running.  Elsewhere a no-op."""
+    import sys
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+        import signal
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)      # 1 = PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
 def _local_worker_init(parent: int | None = None) -> None:
     """A local worker leaves Ctrl-C and SIGTERM to the campaign process, which stops the pool
     cleanly (the worker finishes or drops its run; the row is only written by the campaign),
     and exits by itself when the campaign process is gone (killed with SIGKILL, say)."""
     import signal
     import threading
+    parent = os.getppid() if parent is None else parent
+    _die_with_parent()
+    if os.getppid() != parent:       # the campaign process died while this worker started
+        os._exit(1)
     _worker_init()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    parent = os.getppid() if parent is None else parent
 
     def watch() -> None:
         while True:

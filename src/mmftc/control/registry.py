@@ -230,11 +230,16 @@ def parse_settings(name: str, settings) -> dict[str, Any]:
     e = entry(name)
     specs = {p.name: p for p in e.params()}
     raw = {}
+    given: dict[str, str] = {}
     for s in settings:
         key, eq, text = s.partition("=")
         key = key.strip()
         if not eq or not key:
             raise UserInputError(f"--set {s!r} is not allowed: must be PARAM=VALUE")
+        if key in given:
+            raise UserInputError(f"--set {key} is given twice ({given[key]!r} and {s!r}) for controller {name!r}: "
+                                 "give each parameter once")
+        given[key] = s
         raw[key] = specs[key].parse(text) if key in specs else text
     resolve_params(name, raw)   # checks every name and value
     return {k: resolve_params(name, {k: v})[k] for k, v in raw.items()}

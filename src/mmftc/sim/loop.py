@@ -168,6 +168,18 @@ def check_sampling_time(controller, Ts: float) -> None:
                              f"Ts = {Ts:g} s: build the controller with the scenario's Ts")
 
 
+def check_layout(controller, scenario: Scenario) -> None:
+    """A controller built for another steer layout than the scenario's car (it would command a rear
+    steer the car has not, or leave one unused) is a user error."""
+    veh = getattr(controller, "vehicle", None)
+    layout = getattr(veh, "layout", None)
+    if layout is not None and layout != scenario.vehicle.layout:
+        name = getattr(controller, "name", type(controller).__name__)
+        raise UserInputError(f"controller {name!r} was built for the {layout!r} layout but the scenario's car has "
+                             f"{scenario.vehicle.layout!r}: build it with the scenario's vehicle "
+                             "(scenario.design_vehicle)")
+
+
 def _noise(sensors) -> _Noise | None:
     if not sensors.any:
         return None
@@ -478,6 +490,7 @@ def simulate(scenario: Scenario, controller: Controller, config: LoopConfig | No
     scenario's (its ``[plant]`` table's FMU, else mmftc's 8DOF plant with ``config.plant``)."""
     _check_arguments(scenario, controller, config)
     check_sampling_time(controller, scenario.Ts)
+    check_layout(controller, scenario)
     loop = ClosedLoop(scenario, config, plant)
     controller.reset()
     n = scenario.n_steps

@@ -254,9 +254,16 @@ class Plant:
         return int(min(max(cfg.substeps, n), cfg.max_substeps))
 
     def step(self, s, u, mu, dt: float) -> np.ndarray:
-        """Integrate over ``dt`` with the input and friction held (zero-order hold), RK4."""
+        """Integrate over ``dt`` with the input and friction held (zero-order hold), RK4.
+
+        ``s``: the state (``len(state_names)``), or a batch of them (B, n); ``u``: six actuator
+        values (or one row per state); ``mu``: one friction, four (one per wheel) or one row per
+        state; ``dt`` > 0, finite.  Anything else is a ValueError naming the argument and what is
+        allowed (a non-finite entry of ``s`` or ``u`` is integrated as it is: the loop's divergence
+        check reads the result)."""
         s = np.array(s, dtype=float)
         u = np.asarray(u, dtype=float)
+        self._check_step(s, u, mu, dt)
         mu = np.broadcast_to(np.asarray(mu, dtype=float), s.shape[:-1] + (4,))
         n = self.substeps_for(s, mu, dt)
         if self._fast is not None and s.ndim in (1, 2):
@@ -274,6 +281,22 @@ class Plant:
             k4 = f(s + h * k3, u, mu)
             s = s + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         return s
+
+    def _check_step(self, s: np.ndarray, u: np.ndarray, mu, dt) -> None:
+        n = len(self.state_names)
+        if s.ndim not in (1, 2) or s.shape[-1] != n:
+            raise ValueError(f"Plant.step: the state has shape {s.shape}; allowed: ({n},) (the plant's states, "
+                             f"{', '.join(self.state_names[:4])}, ...) or (B, {n}) for a batch")
+        if u.shape not in ((6,), s.shape[:-1] + (6,)):
+            raise ValueError(f"Plant.step: the input has shape {u.shape}; allowed: (6,) (delta_f, delta_r, T_fl, "
+                             f"T_fr, T_rl, T_rr)" + (f" or {s.shape[:-1] + (6,)}" if s.ndim == 2 else ""))
+        m = np.asarray(mu, dtype=float)
+        if m.shape not in ((), (4,), s.shape[:-1] + (4,)) or not np.all(np.isfinite(m)) or np.any(m <= 0):
+            shown = repr(float(m)) if m.ndim == 0 else np.array2string(m, threshold=8)
+            raise ValueError(f"Plant.step: mu = {shown} is not allowed: one friction or "
+                             "four (fl, fr, rl, rr), each finite and > 0")
+        if isinstance(dt, bool) or not isinstance(dt, (int, float, np.floating)) or not math.isfinite(dt) or dt <= 0:
+            raise ValueError(f"Plant.step: dt = {dt!r} is not allowed: must be a finite number of seconds > 0")
 
     # ------------------------------------------------------------------
     def measure(self, s, u):
