@@ -2,6 +2,7 @@
 mapping table's errors, and the export-fmu command line (skipped without fmpy/pythonfmu)."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -271,3 +272,272 @@ def test_two_exported_fmus_closed_by_an_fmpy_master_match_the_native_loop(plant_
     ref = native1["gamma_r"]
     rms = lambda g: float(np.sqrt(np.mean((g - ref) ** 2)))  # noqa: E731
     assert rms(untold) > 1.5 * rms(native1["gamma"])
+
+
+# ---- issue 29: a failing FMU plant, export-fmu's target file, the plant FMU's fault inputs ------
+
+_FAILING_PLANT = '''
+
+from pythonfmu import Real, String
+
+
+class FailingPlant({cls}):
+    """The exported plant, made to raise (pythonfmu turns it into fmi2Fatal) from fail_at on, in
+    doStep (fail_in = "do_step") or in the getters of the outputs (fail_in = "get")."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self._now = 0.0
+        self._param("fail_in", String, "do_step", "where to raise")
+        self._param("fail_at", Real, 0.3, "from when, s")
+
+    def do_step(self, current_time, step_size):
+        if self._params["fail_in"] == "do_step" and current_time >= self._params["fail_at"] - 1e-9:
+            raise RuntimeError(f"boom at {{current_time:g}}")
+        self._now = current_time + step_size
+        return super().do_step(current_time, step_size)
+
+    def _derived(self):
+        if self._params["fail_in"] == "get" and self._now >= self._params["fail_at"] - 1e-9:
+            raise RuntimeError("boom in a getter")
+        return super()._derived()
+'''
+
+
+def _failing_plant_fmu(folder):
+    """An FMU of the plant that raises (a test-only subclass of the exported plant's class)."""
+    import sys
+
+    from pythonfmu import FmuBuilder
+
+    from mmftc.interop import export
+    cfg = {**export._vehicle_config("ddev-midsize", "dry"), "initial_speed": 20.0}
+    module = "mmftc_test_failing_plant"
+    script = folder / f"{module}.py"
+    script.write_text(export._TEMPLATE.format(base="PlantSlave", config=json.dumps(cfg), cls=export.PLANT_CLASS)
+                      + _FAILING_PLANT.format(cls=export.PLANT_CLASS))
+    saved = list(sys.path)
+    try:
+        return FmuBuilder.build_FMU(script, dest=folder / "failing.fmu", needsExecutionTool="true",
+                                    canHandleVariableCommunicationStepSize="true",
+                                    canBeInstantiatedOnlyOncePerProcess="false")
+    finally:
+        sys.path[:] = saved
+        sys.modules.pop(module, None)
+        script.unlink()
+
+
+_SIMULATE_AND_REPORT = '''
+import json, sys
+from mmftc.control.registry import make_controller
+from mmftc.sim.fmuplant import FMUPlant
+from mmftc.sim.loop import simulate
+from mmftc.sim.scenario import load_scenario_file
+sc = load_scenario_file(sys.argv[1])
+plant = FMUPlant.from_scenario(sc)
+out = []
+for run in range(2):                 # the second run instantiates the FMU afresh
+    traj = simulate(sc, make_controller("mmftcs", sc.vehicle, sc.Ts), plant=plant)
+    out.append({"steps": len(traj), "diverged": traj.meta["diverged"],
+                "reason": traj.meta["divergence_reason"], "failure": plant.failure})
+plant.close()
+print(json.dumps(out))
+'''
+
+
+def _python(*argv, cwd):
+    import subprocess
+    import sys
+    return subprocess.run([sys.executable, *argv], cwd=cwd, capture_output=True, text=True, timeout=900)
+
+
+@pytest.mark.parametrize("fail_in,function", [("do_step", "fmi2DoStep"), ("get", "fmi2GetReal")])
+def test_an_fmu_plant_that_fails_ends_the_run_as_diverged_with_its_reason(tmp_path, fail_in, function):
+    """Defect 1: an FMU that returns fatal (a Python exception in a pythonfmu FMU) in doStep or in
+    getReal: no traceback, no segfault (the fatal instance is never called again, not even freed),
+    the run ends as diverged at the failure and the plant's ``failure`` says why; ``mmftc run``
+    exits 0 and says DIVERGED."""
+    fmu = _failing_plant_fmu(tmp_path)
+    d = _short(duration=1.0)
+    d.pop("modes")
+    d["plant"] = {"fmu": fmu.name, "start": {"fail_in": fail_in}}
+    (tmp_path / "failing.toml").write_text(_toml(d))
+    r = _python("-c", _SIMULATE_AND_REPORT, "failing.toml", cwd=tmp_path)
+    assert r.returncode == 0, (r.returncode, r.stderr[-2000:])       # -11: the segfault of the defect
+    assert "Traceback" not in r.stderr
+    runs = json.loads(r.stdout.strip().splitlines()[-1])
+    for run in runs:
+        assert run["diverged"] and run["steps"] <= 8, run
+        f = run["failure"]
+        assert f.startswith("FMU plant failing.fmu failed at t = 0.3 s: ") and f"{function} returned fatal" in f
+        assert ("boom at 0.3" if fail_in == "do_step" else "boom in a getter") in f and "\n" not in f
+        assert run["reason"] == f
+    r = _python("-m", "mmftc.cli", "run", "failing.toml", "--controller", "mmftcs", "--out", "out",
+                "--no-figure", "-q", cwd=tmp_path)
+    assert r.returncode == 0 and "Traceback" not in r.stderr and r.stderr.strip() == "", (r.returncode, r.stderr)
+    assert "DIVERGED" in r.stdout
+    assert json.loads((tmp_path / "out" / "metrics.json").read_text())["metrics"]["stable"] is False
+
+
+def test_an_exported_plant_that_discards_a_step_ends_the_run_with_the_fmu_message(plant_fmu, tmp_path):
+    """Defect 1, the exported plant itself: a fault input it does not allow (sigma_T_fl = 2) makes
+    doStep log the variable and return discard; the run ends there with that message."""
+    from mmftc.sim.fmuplant import FMUPlant
+    d = _short(duration=0.5)
+    d.pop("modes")
+    d["plant"] = {"fmu": str(plant_fmu), "start": {"sigma_T_fl": 2.0}}
+    sc = parse_scenario(d)
+    plant = FMUPlant.from_scenario(sc)
+    traj = simulate(sc, make_controller("passive", sc.vehicle, sc.Ts), plant=plant)
+    assert traj.meta["diverged"] and len(traj) == 1
+    assert plant.failure == ("FMU plant plant.fmu failed at t = 0 s: fmi2DoStep returned discard: [error] t = 0 s: "
+                             "sigma_T_fl = 2.0 is not allowed: must be in [0, 1]")
+    plant.close()
+    d["plant"]["start"] = {}                  # the same FMU without the bad input runs to the end
+    sc = parse_scenario(d)
+    traj = simulate(sc, make_controller("passive", sc.vehicle, sc.Ts), plant=FMUPlant.from_scenario(sc))
+    assert not traj.meta["diverged"] and len(traj) == 10
+
+
+def _cli_has_export_force() -> bool:
+    import contextlib
+    import io
+
+    from mmftc.cli import build_parser
+    try:
+        with contextlib.redirect_stderr(io.StringIO()):
+            build_parser().parse_args(["export-fmu", "--plant", "--out", "x.fmu", "--force"])
+    except SystemExit:
+        return False
+    return True
+
+
+def _initial_speed_start(fmu) -> str:
+    md = fmpy.read_model_description(str(fmu))
+    return float(next(v for v in md.modelVariables if v.name == "initial_speed").start)
+
+
+def test_export_fmu_refuses_an_existing_file_without_force_and_checks_the_folder(tmp_path, capsys):
+    """Defect 2 (library and command line): an existing file is refused unless ``force`` (the old
+    file unchanged), a folder that cannot be written is one line, exit 2, and a folder that does not
+    exist is made (as ``run --out`` makes its folder's parents); nothing is left behind."""
+    import os
+    out = tmp_path / "plant.fmu"
+    export_plant_fmu(out, initial_speed=20.0)
+    before = out.read_bytes()
+    with pytest.raises(UserInputError, match=r"plant.fmu already exists: give --force to replace it"):
+        export_plant_fmu(out, initial_speed=25.0)
+    with pytest.raises(UserInputError, match="already exists"):
+        export_controller_fmu("passive", out)
+    assert out.read_bytes() == before
+    assert export_plant_fmu(out, initial_speed=25.0, force=True) == out
+    assert _initial_speed_start(out) == 25.0 and validate_fmu(str(out)) == []
+    # the command line without --force: refused, one line, the file as it was
+    before = out.read_bytes()
+    assert main(["export-fmu", "--plant", "--initial-speed", "30", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "already exists: give --force" in err and len(err.strip().splitlines()) == 1
+    assert out.read_bytes() == before
+    # a folder that does not exist is made
+    deep = tmp_path / "new" / "deeper" / "plant.fmu"
+    assert main(["export-fmu", "--plant", "--out", str(deep)]) == 0
+    assert deep.is_file() and validate_fmu(str(deep)) == []
+    capsys.readouterr()
+    # folders that cannot be written: below a file, and (not as root) one without write permission
+    (tmp_path / "a-file").write_text("x")
+    bad = [tmp_path / "a-file" / "plant.fmu"]
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o500)
+    if not os.access(locked, os.W_OK):
+        bad.append(locked / "plant.fmu")
+    if os.path.isdir("/proc/self"):
+        bad.append(Path("/proc/self/plant.fmu"))
+    try:
+        for target in bad:
+            with pytest.raises(UserInputError, match="cannot write there"):
+                export_plant_fmu(target)
+            assert main(["export-fmu", "--plant", "--out", str(target)]) == 2, target
+            err = capsys.readouterr().err
+            assert "cannot write there" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+            assert not target.exists()
+    finally:
+        locked.chmod(0o700)
+    assert not list(tmp_path.rglob(".*partial*")) and not list(tmp_path.rglob(".*.check"))
+
+
+@pytest.mark.skipif(not _cli_has_export_force(), reason="needs `mmftc export-fmu --force` (the cli.py change)")
+def test_export_fmu_force_on_the_command_line(tmp_path, capsys):
+    """Defect 2: ``--force`` replaces an existing FMU (this whole test depends on the cli.py change
+    that passes ``force=args.force`` to the export functions)."""
+    out = tmp_path / "plant.fmu"
+    assert main(["export-fmu", "--plant", "--out", str(out)]) == 0
+    assert main(["export-fmu", "--plant", "--initial-speed", "30", "--out", str(out)]) == 2
+    assert _initial_speed_start(out) == 20.0
+    assert main(["export-fmu", "--plant", "--initial-speed", "30", "--out", str(out), "--force"]) == 0
+    assert _initial_speed_start(out) == 30.0
+    ctrl = tmp_path / "c.fmu"
+    assert main(["export-fmu", "--controller", "passive", "--out", str(ctrl)]) == 0
+    assert main(["export-fmu", "--controller", "passive", "--out", str(ctrl)]) == 2
+    assert main(["export-fmu", "--controller", "passive", "--out", str(ctrl), "--force"]) == 0
+    assert not list(tmp_path.glob(".*partial*"))
+
+
+def test_the_plant_fmu_fault_inputs_give_the_native_plant_with_the_same_fault(plant_fmu):
+    """Defect 11: a motor stuck (stuck_T_fl, stuck_value_T_fl), a steer loss of effectiveness
+    (sigma_delta_f) and a motor offset (offset_T_rr) set through the plant FMU's fault inputs,
+    the same commands: the trajectory and the sensors' outputs are those of mmftc's plant driven
+    by ``ActuatorFault.apply`` of the commands, to 1e-9; the fault inputs are listed, with defaults
+    that change nothing."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    from mmftc.faults import ActuatorFault
+    from mmftc.params import ACTUATORS, vehicle_preset
+    from mmftc.vehicle.plant import Plant
+
+    md = read_model_description(str(plant_fmu))
+    var = {v.name: v for v in md.modelVariables}
+    for a in ACTUATORS:
+        assert (float(var[f"sigma_{a}"].start), float(var[f"offset_{a}"].start)) == (1.0, 0.0)
+        assert var[f"stuck_{a}"].type == "Boolean" and var[f"stuck_{a}"].start in ("false", False)
+        assert float(var[f"stuck_value_{a}"].start) == 0.0
+        assert {var[f"{k}_{a}"].causality for k in ("sigma", "offset", "stuck", "stuck_value")} == {"input"}
+    vr = {n: v.valueReference for n, v in var.items()}
+    f = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(plant_fmu)),
+                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName="faulty")
+    f.instantiate()
+    f.setupExperiment(startTime=0.0)
+    f.setReal([vr["initial_speed"]], [20.0])
+    f.enterInitializationMode()
+    f.exitInitializationMode()
+    f.setBoolean([vr["stuck_T_fl"]], [True])
+    f.setReal([vr["stuck_value_T_fl"], vr["sigma_delta_f"], vr["offset_T_rr"], vr["sigma_T_fl"]],
+              [250.0, 0.5, -40.0, 0.3])                # a stuck actuator's sigma is not used
+    fault = ActuatorFault(sigma=(0.5, 1.0, 0.0, 1.0, 1.0, 1.0), delta=(0.0, 0.0, 250.0, 0.0, 0.0, -40.0))
+    plant = Plant(vehicle_preset("ddev-midsize", "dry"))
+    s = plant.initial_state(20.0)
+    mu = np.full(4, 1.0)
+    f.setReal([vr[f"mu_{w}"] for w in ("fl", "fr", "rl", "rr")], mu.tolist())
+    sensors = ("beta", "gamma", "alpha_f", "alpha_r", "kappa_fl", "kappa_fr", "kappa_rl", "kappa_rr")
+    Ts = 0.05
+    for k in range(40):
+        u = np.array([0.03 * np.sin(0.3 * k), -0.01, 60.0 + 5 * k, 60.0, 40.0, 40.0 - 2 * k])
+        f.setReal([vr[a] for a in ACTUATORS], u.tolist())
+        f.doStep(currentCommunicationPoint=k * Ts, communicationStepSize=Ts)
+        u_act = fault.apply(u)
+        s = plant.step(s, u_act, mu, Ts)
+        np.testing.assert_allclose(f.getReal([vr[n] for n in PLANT_STATE_NAMES]), s, rtol=1e-9, atol=1e-12,
+                                   err_msg=f"state, step {k}")
+        np.testing.assert_allclose(f.getReal([vr[n] for n in sensors]), plant.measure(s, u_act), rtol=1e-9,
+                                   atol=1e-12, err_msg=f"sensors, step {k}")
+        np.testing.assert_allclose(f.getReal([vr["ax"], vr["ay"]]), plant.accelerations(s, u_act, mu), rtol=1e-9,
+                                   atol=1e-12, err_msg=f"accelerations, step {k}")
+    assert abs(s[2]) > 0.01                     # the stuck motor and the offset turned the car
+    f.setBoolean([vr["stuck_T_fl"]], [False])  # released: back to sigma_T_fl = 0.3
+    f.setReal([vr["sigma_delta_f"], vr["offset_T_rr"]], [1.0, 0.0])
+    f.doStep(currentCommunicationPoint=40 * Ts, communicationStepSize=Ts)
+    s = plant.step(s, ActuatorFault(sigma=(1.0, 1.0, 0.3, 1.0, 1.0, 1.0)).apply(u), mu, Ts)
+    np.testing.assert_allclose(f.getReal([vr[n] for n in PLANT_STATE_NAMES]), s, rtol=1e-9, atol=1e-12)
+    f.terminate()
+    f.freeInstance()

@@ -10,7 +10,7 @@
     mmftc modes --out DIR [--controllers oracle,mpc,passive]
     mmftc modeset --out FILE [--features residual|tracking]
     mmftc recognition --out DIR [--modeset FILE | --features residual|tracking]
-    mmftc export-fmu (--controller NAME [--set PARAM=VALUE ...] | --plant) --out FILE.fmu
+    mmftc export-fmu (--controller NAME [--set PARAM=VALUE ...] | --plant) --out FILE.fmu [--force]
 
 A user mistake (an unknown name, a bad file, a value out of range) prints one
 line naming what is wrong and what is allowed, and exits with status 2.
@@ -573,14 +573,14 @@ def cmd_export_fmu(args: argparse.Namespace) -> int:
         if args.set:
             raise UserInputError("export-fmu --plant: --set is for a controller's parameters")
         out = export_plant_fmu(args.out, preset=args.preset, surface=args.surface,
-                               initial_speed=args.initial_speed)
+                               initial_speed=args.initial_speed, force=args.force)
         print(f"wrote {out}: mmftc's 8DOF plant ({args.preset}, {args.surface}), FMI 2.0 co-simulation")
     else:
         from mmftc.control.registry import entry, parse_settings
         entry(args.controller)
         params = parse_settings(args.controller, args.set)
         out = export_controller_fmu(args.controller, args.out, params, Ts=args.Ts, preset=args.preset,
-                                    surface=args.surface)
+                                    surface=args.surface, force=args.force)
         print(f"wrote {out}: controller {args.controller!r} (Ts {args.Ts:g} s, {args.preset}, {args.surface}), "
               "FMI 2.0 co-simulation")
     print("  it runs in the host's Python, which needs mmftc installed (pip install 'mmftc[fmi]')")
@@ -784,6 +784,7 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--initial-speed", type=_positive("--initial-speed", 0.1, 80.0), default=20.0,
                     help="--plant: the initial speed parameter's start value, m/s")
     ex.add_argument("--out", "-o", required=True, help="the FMU file to write (.fmu)")
+    ex.add_argument("--force", action="store_true", help="replace an existing --out file")
     ex.set_defaults(func=cmd_export_fmu)
     return p
 

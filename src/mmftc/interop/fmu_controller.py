@@ -4,6 +4,11 @@ Made for FMUs with the variables of ``mmftc export-fmu --controller`` (``mmftc.i
 each step sets the measurements (and the reference, and the true mode for controllers told
 it), calls ``doStep(t, Ts)`` and reads the six commands.  This is how the tests run an
 exported controller in mmftc's closed loop and compare it with the native one.
+
+An FMU call that fails in ``step`` raises ``FMUControllerError`` (a ``RuntimeError``, one line:
+the FMU, the time, the FMI function and its status); an instance that returned fatal is never
+called again, not even to free it (FMI 2.0; and pythonfmu's binary has released the Python
+object already: freeing or terminating it then can segfault), as ``mmftc.sim.fmuplant`` does.
 """
 
 from __future__ import annotations
@@ -16,6 +21,10 @@ import numpy as np
 from mmftc.control.base import Command, StatefulController
 from mmftc.errors import UserInputError
 from mmftc.interop.slaves_names import COMMANDS, REF_INPUTS, SCALAR_INPUTS, STATE_INPUTS
+
+
+class FMUControllerError(RuntimeError):
+    """An FMU controller's FMU failed during a run."""
 
 
 class FMUController(StatefulController):
@@ -52,6 +61,7 @@ class FMUController(StatefulController):
         self._vr_status = vr.get("status")
         self._fmu = None
         self._dir = None
+        self._errored = False
         self.reset()
 
     def initial_state(self):
@@ -62,6 +72,7 @@ class FMUController(StatefulController):
         from fmpy.fmi2 import FMU2Slave
 
         self.close()
+        self._errored = False
         self._dir = extract(str(self.path))
         self._fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self._dir,
                               modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName="controller")
@@ -80,6 +91,23 @@ class FMUController(StatefulController):
         super().reset()
 
     def step(self, obs) -> Command:
+        from fmpy.fmi1 import FMICallException
+        if self._fmu is None:
+            raise FMUControllerError(f"FMU controller {self.path.name}: its FMU failed earlier in this run")
+        try:
+            return self._step(obs)
+        except FMICallException as e:
+            from mmftc.sim.fmuplant import ABANDONED_FMUS, FMI_STATUS
+            label = FMI_STATUS[e.status] if 0 <= e.status < len(FMI_STATUS) else f"the illegal status {e.status}"
+            if not 0 <= e.status < 4:               # fatal: never call this instance again
+                ABANDONED_FMUS.append((self._fmu, None))
+                self._fmu = None
+            elif e.status == 3:
+                self._errored = True
+            raise FMUControllerError(f"FMU controller {self.path.name} failed at t = {float(obs.t):.6g} s: "
+                                     f"{e.function} returned {label}") from None
+
+    def _step(self, obs) -> Command:
         f = self._fmu
         f.setReal(self._vr_x, [float(a) for a in obs.x])
         if self._vr_ref:
@@ -99,7 +127,8 @@ class FMUController(StatefulController):
 
     def close(self) -> None:
         if self._fmu is not None:
-            for call in (self._fmu.terminate, self._fmu.freeInstance):
+            calls = (self._fmu.freeInstance,) if self._errored else (self._fmu.terminate, self._fmu.freeInstance)
+            for call in calls:
                 try:
                     call()
                 except Exception:   # noqa: BLE001

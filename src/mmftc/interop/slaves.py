@@ -23,14 +23,22 @@ installed.  Variables, SI units, angles in rad:
     mmftc's loop exactly; a parallel (Jacobi) master applies each command one period later.
 
 ``PlantSlave`` (``--plant``)
-    inputs    delta_f, delta_r, T_fl, T_fr, T_rl, T_rr, mu_fl, mu_fr, mu_rl, mu_rr
+    inputs    delta_f, delta_r, T_fl, T_fr, T_rl, T_rr, mu_fl, mu_fr, mu_rl, mu_rr; the faults, per
+              actuator A of those six: sigma_A (loss of effectiveness, default 1), offset_A
+              (additive, default 0), stuck_A (Boolean, default false) and stuck_value_A (what a
+              stuck actuator delivers, default 0): the plant is driven by ``ActuatorFault.apply``
+              of the six inputs (eq. 9, u = sigma*u + offset; stuck: sigma 0 and the value), and
+              the defaults leave the inputs exactly as set.  A sigma outside [0, 1] or a value
+              that is not finite makes doStep log the variable and return discard
     outputs   the 8DOF state X, Y, psi, vx, vy, gamma, phi, phi_dot, w_fl .. w_rr, ax_f, ay_f;
               what the sensors read: beta, alpha_f, alpha_r, kappa_fl .. kappa_rr, ax, ay;
               the wheel loads Fz_fl .. Fz_rr (all computed from the state and the inputs as set
-              now, so they are those of ``Plant.measure`` and ``Plant.accelerations``)
+              now, with the faults applied, so they are those of ``Plant.measure`` and
+              ``Plant.accelerations``)
     parameters preset, surface, initial_speed
 
-    ``doStep(t, h)`` integrates the plant over h with the inputs held (``Plant.step``).
+    ``doStep(t, h)`` integrates the plant over h with the inputs held, faults applied
+    (``Plant.step``).
 """
 
 from __future__ import annotations
@@ -40,7 +48,9 @@ from xml.etree.ElementTree import SubElement
 
 import numpy as np
 from pythonfmu import Boolean, DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
+from pythonfmu.enums import Fmi2Status
 
+from mmftc.faults import ActuatorFault
 from mmftc.params import ACTUATORS, STATE_NAMES, WHEELS
 
 from mmftc.interop.slaves_names import COMMANDS, REF_INPUTS, SCALAR_INPUTS  # noqa: E402
@@ -210,6 +220,20 @@ class PlantSlave(_Slave):
         for j, w in enumerate(WHEELS):
             self.register_variable(Real(f"Fz_{w}", causality=Fmi2Causality.output,
                                         getter=lambda j=j: float(self._derived()["fz"][j])))
+        # the faults (registered last: the other variables keep their value references)
+        self._faults = {"sigma": [1.0] * 6, "offset": [0.0] * 6, "stuck": [False] * 6, "stuck_value": [0.0] * 6}
+        for j, name in enumerate(ACTUATORS):
+            for key, cls, start, what in (("sigma", Real, 1.0, "loss of effectiveness (eq. 9), in [0, 1]"),
+                                          ("offset", Real, 0.0, "additive fault (eq. 9), SI units"),
+                                          ("stuck", Boolean, False, "stuck: delivers stuck_value, not the input"),
+                                          ("stuck_value", Real, 0.0, "what the actuator delivers when stuck")):
+                conv = bool if cls is Boolean else float
+                self.register_variable(cls(f"{key}_{name}", causality=Fmi2Causality.input, start=start,
+                                           variability=Fmi2Variability.discrete if cls is Boolean else None,
+                                           description=f"{name}: {what}",
+                                           getter=lambda k=key, j=j: self._faults[k][j],
+                                           setter=lambda v, k=key, j=j, c=conv: self._set_fault(k, j, c(v))))
+        self._fault = None
         self._plant = None
         self._cache = None
 
@@ -222,6 +246,36 @@ class PlantSlave(_Slave):
         self._mu = self._mu.copy()
         self._mu[j] = float(v)
         self._cache = None
+
+    def _set_fault(self, key, j, v):
+        self._faults[key][j] = v
+        self._fault = None
+        self._cache = None
+
+    def _actuator_fault(self) -> ActuatorFault | str:
+        """The fault inputs as mmftc's ``ActuatorFault`` (a stuck actuator: sigma 0 and its value),
+        or why they are not one (the variable, its value, what is allowed)."""
+        if self._fault is None:
+            f = self._faults
+            sigma = tuple(0.0 if st else float(sg) for sg, st in zip(f["sigma"], f["stuck"]))
+            delta = tuple(float(v) if st else float(d) for d, v, st in zip(f["offset"], f["stuck_value"], f["stuck"]))
+            try:
+                self._fault = ActuatorFault(sigma, delta)
+            except ValueError as e:
+                msg = str(e)
+                for j, a in enumerate(ACTUATORS):
+                    msg = msg.replace(f"ActuatorFault.sigma[{a}]", f"sigma_{a}").replace(
+                        f"ActuatorFault.delta[{a}]", f"stuck_value_{a}" if f["stuck"][j] else f"offset_{a}")
+                self._fault = msg
+        return self._fault
+
+    def _applied(self) -> np.ndarray | None:
+        """The six actuator values the plant gets: the inputs with the faults applied (None: the
+        fault inputs are not allowed)."""
+        fault = self._actuator_fault()
+        if isinstance(fault, str):
+            return None
+        return self._u if fault.is_nominal else fault.apply(self._u)
 
     def exit_initialization_mode(self):
         from mmftc.params import vehicle_preset
@@ -236,12 +290,18 @@ class PlantSlave(_Slave):
         if self._plant is None:     # before initialisation
             return {"x": np.zeros(8), "acc": np.zeros(2), "fz": np.zeros(4)}
         if self._cache is None:
-            p, s = self._plant, self._s
-            ax, ay = p.accelerations(s, self._u, self._mu)
-            self._cache = {"x": p.measure(s, self._u), "acc": (float(ax), float(ay)), "fz": p.vertical_loads(s)}
+            p, s, u = self._plant, self._s, self._applied()
+            if u is None:           # fault inputs not allowed: doStep says why
+                return {"x": np.full(8, np.nan), "acc": (math.nan, math.nan), "fz": p.vertical_loads(s)}
+            ax, ay = p.accelerations(s, u, self._mu)
+            self._cache = {"x": p.measure(s, u), "acc": (float(ax), float(ay)), "fz": p.vertical_loads(s)}
         return self._cache
 
     def do_step(self, current_time, step_size):
-        self._s = self._plant.step(self._s, self._u, self._mu, float(step_size))
+        u = self._applied()
+        if u is None:
+            self.log(f"t = {current_time:g} s: {self._actuator_fault()}", Fmi2Status.error)
+            return False
+        self._s = self._plant.step(self._s, u, self._mu, float(step_size))
         self._cache = None
         return bool(np.all(np.isfinite(self._s)))

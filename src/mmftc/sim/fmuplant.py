@@ -30,6 +30,16 @@ A required quantity whose FMU variable is missing, a mapped name that is not in 
 variable of the wrong type or causality is a ``UserInputError`` naming it (the CLI: one
 line, exit 2).  Every mapped variable must be a Real (FMI 3.0: Float64 or Float32); inputs
 must have causality ``input``, outputs ``output`` or ``local``, parameters ``parameter``.
+
+A failure inside the FMU during a run (a call that returns discard, error or fatal, or an FMI
+3.0 FMU that asks to terminate) is not an exception: the plant records why in ``failure``
+(one line: the FMU, the time, the FMI function, its status and the FMU's last error message),
+stops calling that instance, and returns a state that is not finite, so that the loop ends the
+run as diverged.  An instance that returned fatal is never called again, not even to free it
+(FMI 2.0: after fmi2Fatal no function may be called; pythonfmu's binary, whose FMUs
+``mmftc export-fmu`` writes, has already released the Python object on the exception it turned
+into fatal, and freeing the instance releases it again: a segfault): it is left as it is for
+the rest of the process (``ABANDONED_FMUS``).  After error it is freed without ``terminate``.
 """
 
 from __future__ import annotations
@@ -57,6 +67,12 @@ V_MIN = 2.0
 """Speed below which the default sideslip holds the denominator, m/s (the 8DOF plant's v_min)."""
 
 _REAL = {"Real", "Float64", "Float32"}
+FMI_STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
+_ERROR, _FATAL = 3, 4
+_MESSAGES_KEPT = 20
+ABANDONED_FMUS: list = []
+"""FMU instances that returned fatal, with their callbacks: never called again, never freed, kept
+so that nothing they hold (the logger callback the binary points to) is collected."""
 
 
 def _require_fmpy():
@@ -97,6 +113,21 @@ def _resolve(mapping: dict[str, str], known: tuple[str, ...], required: tuple[st
                                  f"must be {' or '.join(sorted(causalities))}")
         out[q] = _Var(name, v.valueReference, v.type, v.causality)
     return out
+
+
+def _logger(messages: list[str]):
+    """An FMU logger that keeps the last messages of status warning or worse in ``messages``
+    (nothing is printed: a failure's message goes into ``FMUPlant.failure``)."""
+    def log(status, message) -> None:
+        try:
+            if status >= 1:
+                text = message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message)
+                label = FMI_STATUS[status] if 0 <= status < len(FMI_STATUS) else str(status)
+                messages.append(f"[{label}] {' '.join(text.split())}")
+                del messages[:-_MESSAGES_KEPT]
+        except Exception:   # noqa: BLE001 - nothing may raise through the FMU's C frames
+            pass
+    return log
 
 
 class FMUPlant:
@@ -173,7 +204,14 @@ class FMUPlant:
         self.instance_name = instance_name
         self._unzipdir = None
         self._fmu = None
-        self._t = 0.0
+        self._callbacks = None
+        self._t = self._t_call = 0.0
+        self._errored = False
+        self.failure = ""
+        """Why the FMU failed in this run (one line), or "" while it works; a state that is not
+        finite comes back from then on, and the FMU instance is not called again."""
+        self.messages: list[str] = []
+        """The FMU's last log messages of status warning or worse in this run."""
 
     # ------------------------------------------------------------------
     @classmethod
@@ -202,6 +240,39 @@ class FMUPlant:
         if self.fmi_version.startswith("2."):
             return self._fmu.getReal(vrs)
         return self._fmu.getFloat64(vrs)
+
+    # ---- failures ----------------------------------------------------------------------------
+    def _fail(self, function: str, status: int | None, t: float, what: str = "") -> None:
+        """Record the failure; a fatal instance is abandoned (never called again, never freed)."""
+        label = (FMI_STATUS[status] if status is not None and 0 <= status < len(FMI_STATUS)
+                 else f"the illegal status {status}" if status is not None else "")
+        said = next((m for m in reversed(self.messages) if not m.startswith(("[ok]", "[warning]"))), "")
+        if len(said) > 300:
+            said = said[:297] + "..."
+        head = f"FMU plant {self.path.name} failed at t = {t:.6g} s: "
+        body = what or f"{function} returned {label}"
+        self.failure = head + body + (f": {said}" if said else "")
+        if status is None or not 0 <= status < _FATAL:     # fatal, pending, illegal, no instance
+            if self._fmu is not None:
+                ABANDONED_FMUS.append((self._fmu, self._callbacks))
+            self._fmu = None
+        elif status == _ERROR:
+            self._errored = True
+
+    def _guarded(self, call, *args):
+        """``call(*args)``, or None if the FMU failed before or fails in it (``_fail``, at the time
+        ``_t_call``)."""
+        from fmpy.fmi1 import FMICallException
+        if self.failure:
+            return None
+        try:
+            return call(*args)
+        except FMICallException as e:
+            self._fail(e.function, e.status, self._t_call)
+            return None
+
+    def _nan_state(self) -> np.ndarray:
+        return np.full(len(self.state_names), np.nan)
 
     def _set_start(self, name, value):
         v = self._variables[name]
@@ -232,22 +303,38 @@ class FMUPlant:
     def _instantiate(self):
         from fmpy import extract
         self.close()
+        self.failure, self.messages, self._errored = "", [], False
+        logger = _logger(self.messages)
         md = self.model_description
         self._unzipdir = extract(str(self.path))
         kw = dict(guid=md.guid, unzipDirectory=self._unzipdir,
                   modelIdentifier=md.coSimulation.modelIdentifier, instanceName=self.instance_name)
         if self.fmi_version.startswith("2."):
-            from fmpy.fmi2 import FMU2Slave
+            from ctypes import byref
+
+            from fmpy.fmi1 import calloc, free
+            from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                                   fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+            cb = fmi2CallbackFunctions()
+            cb.logger = fmi2CallbackLoggerTYPE(lambda env, name, status, cat, msg: logger(status, msg))
+            cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+            cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+            try:
+                from fmpy.logging import addLoggerProxy     # formats the message's variadic arguments
+                addLoggerProxy(byref(cb))
+            except Exception:   # noqa: BLE001 - without the proxy the messages come unformatted
+                pass
+            self._callbacks = cb
             self._fmu = FMU2Slave(**kw)
-            self._fmu.instantiate()
+            self._fmu.instantiate(callbacks=cb, loggingOn=True)
             self._fmu.setupExperiment(startTime=0.0)
         else:
             from fmpy.fmi3 import FMU3Slave
+            self._callbacks = None      # the FMU3Slave keeps its callback
             self._fmu = FMU3Slave(**kw)
-            self._fmu.instantiate()
+            self._fmu.instantiate(loggingOn=True, logMessage=lambda env, status, cat, msg: logger(status, msg))
 
-    def initial_state(self, speed: float) -> np.ndarray:
-        self._instantiate()
+    def _initialise(self, speed: float) -> None:
         for name, value in self.start.items():
             self._set_start(name, value)
         if "initial_speed" in self.parameters:
@@ -257,60 +344,101 @@ class FMUPlant:
         else:
             self._fmu.enterInitializationMode(startTime=0.0)
         self._fmu.exitInitializationMode()
-        self._t = 0.0
-        return np.array(self._get(self._vr_state), dtype=float)
+
+    def initial_state(self, speed: float) -> np.ndarray:
+        """The FMU instantiated afresh and initialised.  An FMU that fails here gives a state that
+        is not finite and its ``failure``; a start value of the wrong type is a ``UserInputError``."""
+        from fmpy.fmi1 import FMICallException
+        self._t = self._t_call = 0.0
+        try:
+            self._instantiate()
+        except FMICallException as e:       # setupExperiment
+            self._fail(e.function, e.status, 0.0)
+            return self._nan_state()
+        except Exception as e:   # noqa: BLE001 - the binary did not load, or fmi2Instantiate gave NULL
+            if self._fmu is not None and not getattr(self._fmu, "component", None):
+                self._fmu = None            # no instance to free
+            self._fail("instantiate", None, 0.0,
+                       f"the FMU could not be instantiated ({type(e).__name__}: {' '.join(str(e).split())})")
+            return self._nan_state()
+        self._guarded(self._initialise, speed)
+        s = self._guarded(self._get, self._vr_state)
+        return self._nan_state() if s is None else np.array(s, dtype=float)
 
     def _inputs(self, u, mu=None) -> None:
         self._set(self._vr_u, [float(x) for x in np.asarray(u, dtype=float)])
         if mu is not None and self._has_mu:
             self._set(self._vr_mu, [float(x) for x in np.broadcast_to(np.asarray(mu, dtype=float), (4,))])
 
-    def step(self, s, u, mu, dt: float) -> np.ndarray:
+    def _step(self, u, mu, dt: float):
         self._inputs(u, mu)
         h = self.step_size or dt
         n = max(1, int(round(dt / h)))
         for i in range(n):
-            t = self._t + i * (dt / n)
+            t = self._t_call = self._t + i * (dt / n)
             if self.fmi_version.startswith("2."):
                 self._fmu.doStep(currentCommunicationPoint=t, communicationStepSize=dt / n)
             else:
                 _, terminate, _, _ = self._fmu.doStep(currentCommunicationPoint=t, communicationStepSize=dt / n)
                 if terminate:
-                    raise RuntimeError(f"{self.path}: the FMU asked to terminate at t = {t + dt / n:g} s")
-        self._t += dt
-        return np.array(self._get(self._vr_state), dtype=float)
+                    self._fail("fmi3DoStep", 0, t + dt / n, "the FMU asked to terminate the simulation")
+                    return None
+        return self._get(self._vr_state)
 
-    def measure(self, s, u) -> np.ndarray:
+    def step(self, s, u, mu, dt: float) -> np.ndarray:
+        self._t_call = self._t
+        out = self._guarded(self._step, u, mu, dt)
+        if out is not None:
+            self._t += dt
+        return self._nan_state() if out is None else np.array(out, dtype=float)
+
+    def _measure(self, s, u):
         self._inputs(u)
         vals = self._get(self._vr_x)
         if self._vr_beta is not None:
             beta = self._get([self._vr_beta])[0]
         else:
             beta = math.atan2(float(s[4]), max(float(s[3]), V_MIN))
-        return np.array([beta] + list(vals), dtype=float)
+        return [beta] + list(vals)
+
+    def measure(self, s, u) -> np.ndarray:
+        self._t_call = self._t
+        x = self._guarded(self._measure, s, u)
+        return np.full(1 + len(self._vr_x), np.nan) if x is None else np.array(x, dtype=float)
+
+    def _accelerations(self, u, mu):
+        self._inputs(u, mu)
+        return self._get(self._vr_acc)
 
     def accelerations(self, s, u, mu):
-        self._inputs(u, mu)
-        ax, ay = self._get(self._vr_acc)
-        return float(ax), float(ay)
+        self._t_call = self._t
+        a = self._guarded(self._accelerations, u, mu)
+        if a is None:
+            return math.nan, math.nan
+        return float(a[0]), float(a[1])
 
     def vertical_loads(self, s) -> np.ndarray:
         if self._vr_fz is None:
             return np.full(4, np.nan)
-        return np.array(self._get(self._vr_fz), dtype=float)
+        self._t_call = self._t
+        fz = self._guarded(self._get, self._vr_fz)
+        return np.full(4, np.nan) if fz is None else np.array(fz, dtype=float)
 
     def close(self) -> None:
-        """Free the FMU instance and delete its extracted files."""
+        """Free the FMU instance and delete its extracted files (an instance that returned fatal
+        is not freed: see the module's text; one that returned error is freed without terminate)."""
         if self._fmu is not None:
-            try:
-                self._fmu.terminate()
-            except Exception:   # noqa: BLE001 - an instance that failed is freed all the same
-                pass
+            if not self._errored:
+                try:
+                    self._fmu.terminate()
+                except Exception:   # noqa: BLE001 - an instance that failed is freed all the same
+                    pass
             try:
                 self._fmu.freeInstance()
             except Exception:   # noqa: BLE001
                 pass
             self._fmu = None
+        self._callbacks = None
         if self._unzipdir is not None:
             shutil.rmtree(self._unzipdir, ignore_errors=True)
             self._unzipdir = None

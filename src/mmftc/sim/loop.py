@@ -447,7 +447,8 @@ class ClosedLoop:
                           mu_wheels=None if self.production is not None or drive.mu4.min() == drive.mu4.max()
                           else drive.mu4.copy(),
                           ax=sensed.ax_m, ay=sensed.ay_m, mode_signal=mode, fault_signal=fault,
-                          noise_scale=None if self.production is None else self.production.sensors.noise_scale)
+                          noise_scale=None if self.production is None else self.production.sensors.noise_scale,
+                          x_noise_std=None if self.noise is None or self.production is not None else self.noise.x_std)
         self._now = (t, drive, fault, mode, sensed, ref)
         self.sensed, self.ref, self.true_mode = sensed, ref, mode
         return obs
@@ -468,7 +469,7 @@ class ClosedLoop:
         self.s = self.plant.step(self.s, u_act, drive.mu4, sc.Ts)
         self.u_act_prev, self.u_cmd_prev = u_act, ctrl.u
         self.k += 1
-        self.reason = _divergence(self.s, self.config)
+        self.reason = getattr(self.plant, "failure", "") or _divergence(self.s, self.config)
         if self.reason:
             self.t_div = self.k * sc.Ts
         return self.reason
