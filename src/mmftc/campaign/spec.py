@@ -16,6 +16,7 @@ file) and lists values for each axis; the runs are every combination
     mu = [1.0]                         # road friction (default: the scenario's)
     seed = [0]                         # sensor-noise seed (matters where the scenario has [sensors])
     delay_steps = [0, 1]               # actuation delay, control periods (default: the scenario's)
+    state_noise = [false, true]        # the Gaussian state noise of test2-noise (default: the scenario's sensors)
     duration = 4.0                     # optional: shorten or lengthen every run, s
 
     [[families.faults]]                # each entry adds its own combinations
@@ -148,6 +149,10 @@ class Family(_Spec):
                                description="vehicle presets the plant simulates (default: the scenario's)")
     layout: list[str] = Field(default_factory=list, max_length=MAX_AXIS,
                               description="steer layouts (default: the scenario's)")
+    state_noise: list[bool] = Field(default_factory=list, max_length=2,
+                                    description="false: the scenario's sensors; true: the Gaussian state noise "
+                                                "of the shipped test2-noise scenario (its [sensors] table), seeded "
+                                                "by the seed axis")
     delay_steps: list[Int] = Field(default_factory=list, max_length=MAX_AXIS,
                                    description="actuation delays, control periods (0..5; default: the "
                                                "scenario's [actuators] delay_steps)")
@@ -303,6 +308,13 @@ def _base_scenario(name: str, folder: Path) -> tuple[dict, str]:
     return tomllib.loads((shipped_dir() / f"{name}.toml").read_text()), name
 
 
+def state_noise_sensors() -> dict:
+    """The ``[sensors]`` table of the ``state_noise = true`` axis value: the shipped test2-noise
+    scenario's (Gaussian noise on the exact state; its one home is that file)."""
+    from mmftc.sim.scenario import shipped_dir
+    return dict(tomllib.loads((shipped_dir() / "test2-noise.toml").read_text())["sensors"])
+
+
 def _fault_cases(axes: list[FaultAxis]) -> list[dict]:
     """Each fault case: its columns and what it puts in the scenario."""
     if not axes:
@@ -380,7 +392,7 @@ def expand(spec: CampaignSpec, folder: Path | str = ".", validate: bool = True) 
     runs: list[Run] = []
     seen: set[str] = set()
     n_runs = sum(len(f.scenarios) * max(1, len(f.speed)) * max(1, len(f.mu)) * max(1, len(f.seed))
-                 * max(1, len(f.delay_steps))
+                 * max(1, len(f.delay_steps)) * max(1, len(f.state_noise))
                  * max(1, len(f.vehicle)) * max(1, len(f.layout)) * max(1, len(f.controller_vehicle))
                  * _n_fault_cases(f.faults, spec.fault_free_twins) for f in spec.families) * len(spec.controllers)
     if n_runs > MAX_RUNS:
@@ -398,14 +410,15 @@ def expand(spec: CampaignSpec, folder: Path | str = ".", validate: bool = True) 
         mus = fam.mu or [None]
         seeds = fam.seed or [None]
         delays = fam.delay_steps or [None]
+        noises = fam.state_noise or [None]
         cases = _fault_cases(fam.faults)
         if spec.fault_free_twins and not any(c["fault_kind"] == "none" for c in cases):
             # the fault-free twin of every scenario, for the fault costs (summary.with_fault_costs)
             cases.append({"fault_kind": "none", "fault_actuators": None, "fault_magnitude": None,
                           "fault_onset": None, "mode": 8, "_modes": [], "_faults": []})
         cars = itertools.product(fam.vehicle or [None], fam.layout or [None], fam.controller_vehicle or [None])
-        for (base, label), (veh, lay, cv), v, mu, seed, delay, case in itertools.product(
-                bases, list(cars), speeds, mus, seeds, delays, cases):
+        for (base, label), (veh, lay, cv), v, mu, seed, delay, noise, case in itertools.product(
+                bases, list(cars), speeds, mus, seeds, delays, noises, cases):
             d = copy.deepcopy(base)
             if veh is not None or lay is not None:
                 d["vehicle"] = dict(d.get("vehicle", {}))
@@ -427,6 +440,11 @@ def expand(spec: CampaignSpec, folder: Path | str = ".", validate: bool = True) 
                 road.pop("mu_table", None)
                 road["mu"] = mu
                 d["road"] = road
+            if noise:
+                d["sensors"] = dict(state_noise_sensors(), **({"seed": d["sensors"]["seed"]}
+                                                               if "seed" in d.get("sensors", {}) else {}))
+            elif noise is False:
+                d.pop("sensors", None)
             if seed is not None:
                 d["sensors"] = dict(d.get("sensors", {}), seed=seed)
             if delay is not None:
@@ -439,6 +457,8 @@ def expand(spec: CampaignSpec, folder: Path | str = ".", validate: bool = True) 
                          **{k: c for k, c in case.items() if not k.startswith("_")}}
             if fam.delay_steps:
                 sc_params["delay_steps"] = delay
+            if fam.state_noise:
+                sc_params["state_noise"] = noise
             if fam.vehicle or fam.layout or fam.controller_vehicle:
                 sc_params.update(vehicle=d.get("vehicle", {}).get("preset", "ddev-midsize"),
                                  layout=d.get("vehicle", {}).get("layout", "front-and-rear-steer"),

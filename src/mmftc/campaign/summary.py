@@ -35,7 +35,8 @@ from mmftc.sim.trajectory import atomic_write_json, atomic_write_text
 
 PERCENTILE_METRICS = ("yaw_rate_error_max", "yaw_rate_error_rms", "alpha_f_error_max", "sideslip_max",
                       "slip_ratio_max", "slip_ratio_violation_s", "controller_step_us_median", "fault_cost_rms",
-                      "fault_identification_delay_s", "yaw_rate_steady_error", "supervisor_interventions")
+                      "fault_identification_delay_s", "yaw_rate_steady_error", "supervisor_interventions",
+                      "torque_step_max")
 CAR_KEYS = ("family", "scenario", "vehicle", "layout", "controller_vehicle")
 """A campaign with the car axes (``vehicle``, ``layout``, ``controller_vehicle``) is also summarised
 per these (``by_car``)."""
@@ -150,6 +151,63 @@ def paired_costs(rows: list[dict], reference: str = "mpc") -> dict[str, list[tup
     return dict(out)
 
 
+def paired_metric(rows: list[dict], metric: str, reference: str) -> dict[str, list[tuple[float, float]]]:
+    """Per controller, each of its finished faulty runs' ``metric`` with ``reference``'s on the same
+    scenario and fault (the family and :func:`_pair_key`): (its value, the reference's); runs
+    without the metric or such a twin are left out."""
+    def ok(r):
+        v = r.get(metric)
+        return (r.get("status") == "ok" and r.get("fault_kind") not in ("none", None)
+                and isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v))
+    ref = {(r.get("family"),) + _pair_key(r): float(r[metric]) for r in rows
+           if r.get("controller") == reference and ok(r)}
+    out: dict[str, list] = defaultdict(list)
+    for r in rows:
+        if ok(r):
+            m = ref.get((r.get("family"),) + _pair_key(r))
+            if m is not None:
+                out[r["controller"]].append((float(r[metric]), m))
+    return dict(out)
+
+
+EVIDENCE_KEYS = ("peak_ratio_vs_mpc", "torque_step_ratio_vs_fault_oracle", "yaw_rms_beats_mpc_share",
+                 "false_detection_share")
+"""The summary's keys of how a controller acts on evidence (DESIGN.md §4):
+
+* ``peak_ratio_vs_mpc`` {p50, p95, max}: on faulty runs, the whole-run yaw-rate error maximum over
+  ``mpc``'s twin's;
+* ``torque_step_ratio_vs_fault_oracle`` {p50, p90}: the largest step of a commanded wheel torque
+  (``torque_step_max``) over ``fault-oracle``'s twin's (twins whose step is below 1 N·m left out);
+* ``yaw_rms_beats_mpc_share``: the share of faulty runs whose yaw-rate RMS is below ``mpc``'s twin's;
+* ``false_detection_share`` {p50, max}: over the fault-free runs, the share of their samples where
+  the most likely mode is a fault (controllers with a recognizer).
+
+Each is null where the campaign has no run to compare (no ``mpc`` or ``fault-oracle``, rows from
+before the metric existed)."""
+TORQUE_STEP_FLOOR = 1.0
+"""N·m: a fault-oracle twin whose largest torque step is below this is left out of the ratio."""
+
+
+def evidence_stats(rows: list[dict]) -> dict[str, dict]:
+    """Per controller, :data:`EVIDENCE_KEYS` over ``rows``."""
+    peak = paired_metric(rows, "yaw_rate_error_max", "mpc")
+    rms = paired_metric(rows, "yaw_rate_error_rms", "mpc")
+    step = paired_metric(rows, "torque_step_max", "fault-oracle")
+    out = {}
+    for c in dict.fromkeys(r["controller"] for r in rows):
+        pk = np.array([a / b for a, b in peak.get(c, []) if b > 0.0])
+        st = np.array([a / b for a, b in step.get(c, []) if b >= TORQUE_STEP_FLOOR])
+        rm = rms.get(c, [])
+        fd = _values([r for r in rows if r["controller"] == c and r.get("fault_kind") == "none"],
+                     "false_detection_share")
+        out[c] = {"peak_ratio_vs_mpc": _pcts(pk, (50, 95)),
+                  "torque_step_ratio_vs_fault_oracle": _pcts(st, (50, 90), top=False),
+                  "yaw_rms_beats_mpc_share": (sum(a < b for a, b in rm) / len(rm)) if rm else None,
+                  "false_detection_share": ({"p50": float(np.percentile(fd, 50)), "max": float(fd.max())}
+                                            if fd.size else None)}
+    return out
+
+
 def fault_cost_ratios(rows: list[dict], reference: str = "mpc") -> dict[str, np.ndarray]:
     """Per controller, its fault cost over ``reference``'s on the same scenario (paired by
     everything but the controller: the family and :func:`_pair_key`, so that runs that differ
@@ -228,17 +286,20 @@ def summarise(rows: list[dict], name: str = "") -> dict:
     twins = mpc_in_range(rows)
     controllers = {c: _stats(rs) for c, rs in by_c.items()}
     less = less_stable_counts(rows, twins, controllers)
+    evidence = evidence_stats(rows)
     for c, st in controllers.items():
         st["fault_cost_ratio_vs_mpc"] = _pcts(ratios.get(c, np.zeros(0)), (50, 90), top=False)
         st["less_stable_than_mpc"] = less[c]
+        st.update(evidence[c])
     by_family = {}
     for f, d in by_fc.items():
         frows = [r for rs in d.values() for r in rs]
         fr = fault_cost_ratios(frows)
         fless = less_stable_counts(frows, twins, d)
+        fev = evidence_stats(frows)
         by_family[f] = {c: _family_stats(rs) | {"fault_cost_ratio_vs_mpc": _pcts(fr.get(c, np.zeros(0)), (50, 90),
                                                                                   top=False),
-                                                "less_stable_than_mpc": fless[c]}
+                                                "less_stable_than_mpc": fless[c]} | fev[c]
                         for c, rs in d.items()}
     out = {
         "campaign": name,
@@ -334,6 +395,19 @@ def summary_markdown(s: dict, wall: dict | None = None) -> str:
             lines.append(f"| {f} | {c} | {st['runs']} | {_fmt(st.get('in_stable_range_share'), '.3f')} | "
                          f"{'-' if less is None else less} | "
                          f"{_fmt(st.get('supervisor_intervention_share'), '.3f')} |")
+    lines += ["", "Evidence (faulty runs against their mpc and fault-oracle twins; false detections over the "
+              "fault-free runs; docs/campaigns.md):", "",
+              "| family | controller | peak over mpc's p50 / p95 / max | torque step over fault-oracle's p50 / p90 "
+              "| yaw RMS below mpc's | false detection share p50 / max |",
+              "| --- | --- | --- | --- | --- | --- |"]
+    for f, d in blocks:
+        for c, st in d.items():
+            pk, ts, fd = (st.get(k) or {} for k in ("peak_ratio_vs_mpc", "torque_step_ratio_vs_fault_oracle",
+                                                     "false_detection_share"))
+            lines.append(f"| {f} | {c} | {_fmt(pk.get('p50'))} / {_fmt(pk.get('p95'))} / {_fmt(pk.get('max'))} | "
+                         f"{_fmt(ts.get('p50'))} / {_fmt(ts.get('p90'))} | "
+                         f"{_fmt(st.get('yaw_rms_beats_mpc_share'), '.3f')} | "
+                         f"{_fmt(fd.get('p50'), '.3f')} / {_fmt(fd.get('max'), '.3f')} |")
     if s.get("by_car"):
         lines += ["", "By car (" + " / ".join(CAR_KEYS) + "; p50 over the group's runs):", "",
                   "| " + " / ".join(CAR_KEYS) + " | controller | runs | stable share | yaw-rate error RMS (rad/s) "

@@ -70,6 +70,11 @@ class Observation:
     """What the sensors do to the actuator residuals: the factors (steer, motors) by which a
     recognizer widens its residual scales (None: exact measurements, 1).  Under production sensors
     the closed loop gives the sensor set's (``mmftc.sensing.sensors.RESIDUAL_NOISE_SCALE``)."""
+    x_noise_std: Any = None
+    """The standard deviations of the Gaussian noise on ``x`` (8, SI) where the sensors say them
+    (ideal sensors with ``[sensors]`` noise); a recognizer widens its residual scales to the noise
+    they put on its residuals (docs/recognizer.md, "Noisy states").  None: exact, or production
+    sensors (``noise_scale``)."""
 
     @property
     def valid(self) -> bool:
@@ -113,6 +118,16 @@ class Observation:
                     ok = False
                 if not ok:
                     bad.append("mu_wheels")
+                    if first:
+                        return bad
+            if self.x_noise_std is not None:
+                try:
+                    f = np.asarray(self.x_noise_std, dtype=float)
+                    ok = f.shape == (8,) and bool(((f >= 0.0) & (f <= OBSERVATION_LIMITS["x_noise_std"])).all())
+                except (TypeError, ValueError):
+                    ok = False
+                if not ok:
+                    bad.append("x_noise_std")
                     if first:
                         return bad
             if self.noise_scale is not None:
@@ -161,12 +176,14 @@ OBSERVATION_LIMITS: dict[str, Any] = {
     "t": (0.0, 1e9),
     "noise_scale": (0.01, 100.0),
     "mu_wheels": (0.0, 1.5),
+    "x_noise_std": 1.0,
 }
 """The plausible range of every measured field of an :class:`Observation` (SI units): for the
 arrays, the largest magnitude of each entry (|beta|, |alpha| <= pi/2 rad, |gamma| <= 10 rad/s,
 |kappa| <= 50; steer commands within pi/2 rad, torques 1e5 N·m); for the scalars, (lowest,
 highest), with mu > 0; ``noise_scale``, when given, two factors in that range; ``mu_wheels``, when
-given, four frictions in (0, 1.5].  A value outside,
+given, four frictions in (0, 1.5]; ``x_noise_std``, when given, eight standard deviations in
+[0, 1].  A value outside,
 or not finite, makes the observation not ``valid``."""
 _ARRAY_FIELDS = ("x", "ref", "u_prev")
 _SCALAR_FIELDS = ("v", "v_ref", "delta_driver", "mu", "ax", "ay", "t")

@@ -175,6 +175,8 @@ class _Recognising(BankController):
                                            torque_share=float(supervisor_torque_share))
         self.recognizer = _recognizer(recognizer, params, vehicle)
         self._scaled: dict[tuple[float, float], Recognizer] = {}
+        self._noise_factors: dict[tuple, tuple[float, float]] = {}
+        """Cache: the residual-scale factors for Gaussian state noise, per noise, speed and friction."""
         """Cache: the recognizer with its residual scales widened, per ``Observation.noise_scale``."""
         super().__init__(vehicle, Ts, **params)
 
@@ -193,7 +195,7 @@ class _Recognising(BankController):
                 steer_prev = u_ok[:2]
             else:
                 residual = Residual(ost.delta_raw, u_prev, ost.delta_hat)
-        rec, memory = self._recognizer_for(obs.noise_scale).recognize(state.recognizer, obs, residual)
+        rec, memory = self._recognizer_for(self._noise_scale(obs)).recognize(state.recognizer, obs, residual)
         weights, rec = self.blend_weights(state.weights, rec)
         # the new state from the old one's fields (the step's hot path: no dataclasses.replace)
         new = BankControllerState(observer=state.observer, recognizer=memory, weights=weights,
@@ -205,6 +207,23 @@ class _Recognising(BankController):
         """Hook: the filtered mode weights to keep in the state (``prev``: the last ones, None
         before) and the recognition to blend with; default: none kept, the recognition as it is."""
         return prev, rec
+
+    def _noise_scale(self, obs):
+        """The factors the recognizer's residual scales are widened by: the sensor set's
+        (``obs.noise_scale``), or for Gaussian noise on the state (``obs.x_noise_std``) what it puts
+        on the observer's raw offsets (``StuckFaultObserver.offset_noise_std`` at the grid speed,
+        ``recognizer.noise_factors``; cached per noise and speed); None: exact measurements."""
+        if obs.noise_scale is not None or obs.x_noise_std is None or not hasattr(self.recognizer, "noise_factors"):
+            return obs.noise_scale
+        v = self.bank.grid_speed(float(obs.v))
+        key = (tuple(float(x) for x in obs.x_noise_std), v, round(float(obs.mu), 3))
+        f = self._noise_factors.get(key)
+        if f is None:
+            from mmftc.control.lqr_mpc import step_model
+            m = step_model(np.zeros(8), v, self.bank.static_params(key[2]), self.Ts)
+            sd = self.bank.observer.offset_noise_std(m, obs.x_noise_std)
+            f = self._noise_factors[key] = self.recognizer.noise_factors(sd)
+        return f
 
     def _recognizer_for(self, noise_scale):
         """The recognizer with its residual scales widened for the sensors' noise (cached per factor

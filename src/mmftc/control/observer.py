@@ -109,6 +109,21 @@ class StuckFaultObserver:
         new = state.delta_hat + cfg.filter_gain * (raw - state.delta_hat)
         return ObserverState(delta_hat=new, delta_raw=raw, equations=eqs, pending=None)
 
+    def offset_noise_std(self, model: StepModel, x_std) -> np.ndarray:
+        """(6) the standard deviation of the raw offset estimate (eq. 21, SI) that Gaussian noise of
+        standard deviations ``x_std`` (8) on every measured state gives: each equation's residual
+        carries the noise of x(k) and, through Phi, of x(k-1); the window's least squares passes it
+        on as ``lhs^-1 (S^2 sum M' C M) lhs^-1`` (equations taken as independent)."""
+        cfg = self.config
+        sx, su = self._sx, self._su
+        Ms = (model.B_xi + self.S) * su[None, :] / sx[:, None]
+        Ps = model.Phi / sx[:, None] * sx[None, :]
+        n = np.diag((np.asarray(x_std, dtype=float) / sx) ** 2)
+        C = n + Ps @ n @ Ps.T
+        lhs_inv = np.linalg.inv(self._reg + cfg.S * cfg.horizon * Ms.T @ Ms)
+        cov = lhs_inv @ (cfg.S ** 2 * cfg.horizon * Ms.T @ C @ Ms) @ lhs_inv
+        return np.sqrt(np.maximum(np.diag(cov), 0.0)) * su
+
     def record(self, state: ObserverState, xi, model: StepModel, u_cmd) -> ObserverState:
         """Remember this sample (its xi, step model and the command sent) for the next update."""
         return ObserverState(delta_hat=state.delta_hat, delta_raw=state.delta_raw, equations=state.equations,

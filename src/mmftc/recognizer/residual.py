@@ -71,6 +71,16 @@ def _actuated(actuated) -> tuple[bool, ...]:
     return out
 
 
+def noise_factors(offset_std, steer_scale: float, torque_scale: float, actuated) -> tuple[float, float]:
+    """(steer, motors): the factors that widen a recognizer's residual scales to the noise its
+    residuals carry, ``offset_std`` (6, SI: the raw offset estimate's standard deviation,
+    ``StuckFaultObserver.offset_noise_std``): each scale is a residual of one standard deviation,
+    so it becomes at least the noise's, over the group's actuators the car has; 1 where it already is."""
+    sd = np.asarray(offset_std, dtype=float)
+    steer = [float(sd[i]) for i in (0, 1) if actuated[i]]
+    return (max(1.0, max(steer) / steer_scale) if steer else 1.0, max(1.0, float(sd[2:].max()) / torque_scale))
+
+
 class ResidualRecognizer:
     """Its state is the smoothed misfits of the three hypotheses, per group (steering, motors).
     ``actuated``: which of the six actuators the car has (default all)."""
@@ -80,6 +90,10 @@ class ResidualRecognizer:
     def __init__(self, config: ResidualConfig | None = None, actuated=None):
         self.config = config or ResidualConfig()
         self.actuated = _actuated(actuated)
+
+    def noise_factors(self, offset_std) -> tuple[float, float]:
+        """:func:`noise_factors` with this recognizer's scales."""
+        return noise_factors(offset_std, self.config.steer_scale, self.config.torque_scale, self.actuated)
 
     def with_noise_scale(self, factors) -> "ResidualRecognizer":
         """The same recognizer with its residual scales widened by ``factors`` (steer, motors), for
@@ -221,6 +235,11 @@ class EstimatingRecognizer:
                    np.array([t[0] for t in _TYPICAL]), np.array([t[1] for t in _TYPICAL]))
         self._hyp = np.array([[h[0], -1 if h[1] is None else h[1]] for h in (_MODE_HYP[t] for t in MODES)],
                              dtype=np.int64)
+
+    def noise_factors(self, offset_std) -> tuple[float, float]:
+        """:func:`noise_factors` with the estimator's scales."""
+        e = self.config.estimator
+        return noise_factors(offset_std, e.steer_scale, e.torque_scale, self.actuated)
 
     def with_noise_scale(self, factors) -> "EstimatingRecognizer":
         """The same recognizer with the estimator's residual scales widened by ``factors`` (steer,

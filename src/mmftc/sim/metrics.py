@@ -253,14 +253,25 @@ def steady_yaw_rate_error(traj: Trajectory, window: float = STEADY_WINDOW_S) -> 
     return abs(float(np.mean(traj["gamma"][sel])) - ref) / abs(ref)
 
 
+def torque_step_max(traj: Trajectory) -> float | None:
+    """The largest change between two consecutive samples of any commanded wheel torque over the
+    whole run, N·m (None with fewer than two samples)."""
+    if len(traj) < 2 or not all(f"u_T_{w}" in traj for w in WHEELS):
+        return None
+    T = traj.matrix([f"u_T_{w}" for w in WHEELS])
+    return float(np.abs(np.diff(T, axis=0)).max())
+
+
 def run_metrics(traj: Trajectory) -> dict:
     """The contract metrics of one run and ``qp_fallbacks``, ``invalid_inputs``, ``in_stable_range``,
-    ``supervisor_interventions``, ``yaw_rate_steady_error`` (what ``mmftc run`` writes to metrics.json
-    and a campaign to its rows)."""
+    ``supervisor_interventions``, ``yaw_rate_steady_error``, ``torque_step_max`` and
+    ``false_detection_share`` (under every sensor set; None for a controller without a recognizer)
+    (what ``mmftc run`` writes to metrics.json and a campaign to its rows)."""
     m = compute_metrics(traj)
     out = {**m, "qp_fallbacks": qp_fallbacks(traj), "invalid_inputs": invalid_inputs(traj),
            "in_stable_range": in_stable_range(traj, m), "supervisor_interventions": supervisor_interventions(traj),
-           "yaw_rate_steady_error": steady_yaw_rate_error(traj)}
+           "yaw_rate_steady_error": steady_yaw_rate_error(traj), "torque_step_max": torque_step_max(traj),
+           "false_detection_share": false_detection_share(traj)}
     if "se_rejected" in traj:      # production sensors
         out.update(production_metrics(traj))
         out["sensor_rejections"] = sensor_rejections(traj)
