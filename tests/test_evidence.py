@@ -65,3 +65,35 @@ def test_the_state_noise_axis_gives_test2_noises_sensors():
     quiet = next(r for r in runs if not r.params["state_noise"])
     want = dict(read_toml(shipped_dir() / "test2-noise.toml")["sensors"])
     assert noisy.scenario["sensors"] == want and "sensors" not in quiet.scenario
+
+
+def test_the_offset_noise_std_is_what_the_observer_makes_of_the_noise():
+    """StuckFaultObserver.offset_noise_std against a Monte Carlo of the observer's update itself:
+    x(k-1) and x(k) with Gaussian noise, the raw offset it estimates."""
+    from mmftc.control.lqr_mpc import step_model
+    from mmftc.params import vehicle_preset
+    from mmftc.sim.build import controller_for
+    sc = parse_scenario({**read_toml(shipped_dir() / "step-steer-20.toml"), "duration": 0.1})
+    bank = controller_for("mmftcs", sc).bank
+    obs = bank.observer
+    m = step_model(np.zeros(8), 20.0, bank.static_params(1.0), sc.Ts)
+    std = np.array([0.001, 0.002, 0.001, 0.001, 0.002, 0.002, 0.002, 0.002])
+    sd = obs.offset_noise_std(m, std)
+    rng = np.random.default_rng(0)
+    xi0, u = np.zeros(8), np.zeros(6)
+    x1 = m.Phi @ xi0 + m.g + (m.B_xi + obs.S) @ u            # the noiseless next state
+    raws = []
+    for _ in range(4000):
+        st = obs.record(obs.initial_state(), xi0 + rng.standard_normal(8) * std, m, u)
+        raws.append(obs.update(st, x1 + rng.standard_normal(8) * std).delta_raw)
+    np.testing.assert_allclose(np.std(raws, axis=0), sd, rtol=0.08)
+
+
+def test_noisy_states_are_not_read_as_faults():
+    """test2-noise: the residual scales widened to the noise (docs/recognizer.md, "Noisy states")."""
+    from mmftc.sim.build import controller_for
+    from mmftc.sim.metrics import compute_metrics, false_detection_share
+    from mmftc.sim.scenario import load_scenario
+    sc = load_scenario("test2-noise")
+    tr = simulate(sc, controller_for("mmftcs", sc))
+    assert compute_metrics(tr)["mode_accuracy"] >= 0.9 and false_detection_share(tr) <= 0.02

@@ -478,17 +478,26 @@ def report_html(s: dict, rows: list[dict], figures: Path, notes: dict[str, str],
              f"the <em>ratio</em> compares it with mpc's on the same scenario (where mpc's exceeds "
              f"{MPC_COST_FLOOR:g} rad/s).</p>", "<h2>Headline</h2>"]
     head = ["controller", "runs", "failed", "stable", "in stable range", "less stable than mpc",
-            "cost over mpc's p50", "p90", "yaw-rate error max p50", "p90", "supervisor intervened"]
+            "cost over mpc's p50", "p90", "yaw-rate error max p50", "p90", "supervisor intervened",
+            "peak over mpc's p95", "max", "torque step over fault-oracle's p90", "yaw RMS below mpc's",
+            "false detections max"]
     body = []
     for c, st in s.get("controllers", {}).items():
         ratio = st.get("fault_cost_ratio_vs_mpc") or {}
         ym = st.get("yaw_rate_error_max") or {}
+        pk = st.get("peak_ratio_vs_mpc") or {}
         less = st.get("less_stable_than_mpc")
         body.append([html.escape(c), str(st.get("runs")), str(st.get("failed")), _fmt(st.get("stable_share")),
                      _fmt(st.get("in_stable_range_share")), "–" if less is None else str(less),
                      _fmt(ratio.get("p50")), _fmt(ratio.get("p90")), _fmt(ym.get("p50")), _fmt(ym.get("p90")),
-                     _fmt(st.get("supervisor_intervention_share"))])
+                     _fmt(st.get("supervisor_intervention_share")), _fmt(pk.get("p95")), _fmt(pk.get("max")),
+                     _fmt((st.get("torque_step_ratio_vs_fault_oracle") or {}).get("p90")),
+                     _fmt(st.get("yaw_rms_beats_mpc_share")), _fmt((st.get("false_detection_share") or {}).get("max"))])
     parts.append(_table(head, body))
+    parts.append("<p>Evidence columns (summary.json, docs/campaigns.md): the whole-run yaw-rate error maximum "
+                 "over mpc's twin's on faulty runs; the largest torque step over fault-oracle's twin's; the share "
+                 "of faulty runs with a yaw-rate RMS below mpc's twin's; the share of a fault-free run's samples "
+                 "read as a fault.</p>")
     parts.append("<h2>Figures</h2>")
     for fname in REPORT_FIGURES + ("yaw_rate_error.png", "in_stable_range.png"):
         title, text = FIGURE_TEXT[fname]
