@@ -97,3 +97,23 @@ def test_noisy_states_are_not_read_as_faults():
     sc = load_scenario("test2-noise")
     tr = simulate(sc, controller_for("mmftcs", sc))
     assert compute_metrics(tr)["mode_accuracy"] >= 0.9 and false_detection_share(tr) <= 0.02
+
+
+def test_widened_scales_keep_the_cars_actuators():
+    """with_noise_scale kept the scales but dropped the ``actuated`` flags, so a front-steer-only
+    car under production sensors counted its absent rear steer again (issue 30's bug)."""
+    from mmftc.recognizer.residual import EstimatingRecognizer, ResidualRecognizer
+    flags = (True, False, True, True, True, True)
+    assert EstimatingRecognizer(actuated=flags).with_noise_scale((2, 1.5)).actuated == flags
+    assert ResidualRecognizer(actuated=flags).with_noise_scale((2, 1.5)).actuated == flags
+
+
+def test_the_version_is_written_once():
+    import importlib.metadata
+    import tomllib
+    from pathlib import Path
+
+    import mmftc
+    project = tomllib.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text())["project"]
+    assert "version" not in project and "version" in project["dynamic"]
+    assert importlib.metadata.version("mmftc") == mmftc.__version__

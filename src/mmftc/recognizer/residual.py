@@ -102,7 +102,8 @@ class ResidualRecognizer:
             return self
         fs, ft = (float(f) for f in factors)
         c = self.config
-        return ResidualRecognizer(replace(c, steer_scale=c.steer_scale * fs, torque_scale=c.torque_scale * ft))
+        return ResidualRecognizer(replace(c, steer_scale=c.steer_scale * fs, torque_scale=c.torque_scale * ft),
+                                  actuated=self.actuated)
 
     def initial_state(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
         return ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
@@ -250,7 +251,7 @@ class EstimatingRecognizer:
         fs, ft = (float(f) for f in factors)
         e = self.config.estimator
         est = replace(e, steer_scale=e.steer_scale * fs, torque_scale=e.torque_scale * ft)
-        return EstimatingRecognizer(replace(self.config, estimator=est), self.compiled)
+        return EstimatingRecognizer(replace(self.config, estimator=est), self.compiled, actuated=self.actuated)
 
     def initial_state(self) -> EstimatorState:
         return self.estimator.initial_state()
