@@ -24,7 +24,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("mmftc.control",),
     ("mmftc.sim",),
     ("mmftc.report",),
-    ("mmftc.studies", "mmftc.calibration", "mmftc.paper", "mmftc.campaign", "mmftc.bench", "mmftc.interop",
+    ("mmftc.studies", "mmftc.calibration", "mmftc.paper", "mmftc.campaign", "mmftc.bench", "mmftc.warmup", "mmftc.interop",
      "mmftc.envs"),
     ("mmftc.cli",),
     ("mmftc",),

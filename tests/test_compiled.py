@@ -341,3 +341,36 @@ def test_nothing_compiled_runs_on_the_reference_path(monkeypatch):
         zoh_integral(jacobians(np.zeros(8), np.zeros(6), 20.0, mp)[0], 0.05)
     with pytest.raises(AssertionError, match="compiled kernel"):
         zoh_integral(np.eye(8), 0.05, compiled=True)           # the compiled path would
+
+
+def test_the_numba_cache_is_the_users_not_the_packages(tmp_path):
+    """mmftc._jit points numba at the user's cache folder (or NUMBA_CACHE_DIR), so that nothing is
+    written into the installed package's folders."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import mmftc
+    from mmftc._jit import cache_dir
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    out = subprocess.run([sys.executable, "-c", "import mmftc._jit as j, numba; print(j.cache_dir()); "
+                          "print(numba.config.CACHE_DIR)"], env={**env, "XDG_CACHE_HOME": str(tmp_path)},
+                         capture_output=True, text=True, check=True).stdout.split()
+    assert out == [str(tmp_path / "mmftc" / "numba")] * 2
+    mine = subprocess.run([sys.executable, "-c", "import mmftc._jit as j; print(j.cache_dir())"],
+                          env={**env, "NUMBA_CACHE_DIR": str(tmp_path / "x")}, capture_output=True, text=True,
+                          check=True).stdout.strip()
+    assert mine == str(tmp_path / "x")
+    package = Path(mmftc.__file__).resolve().parent
+    assert not list(package.rglob("*.nbi")) and not list(package.rglob("*.nbc")), \
+        "compiled functions were cached inside the package"
+    assert cache_dir() != package
+
+
+def test_warmup_runs_every_part():
+    from mmftc.warmup import PARTS, warmup
+    seen = []
+    times = warmup(lambda name, done, total: seen.append((name, done, total)))
+    assert [n for n, _, _ in seen[:-1]] == [n for n, _ in PARTS] and seen[-1] == ("done", len(PARTS), len(PARTS))
+    assert set(times) == {n for n, _ in PARTS} | {"total"} and times["total"] >= 0

@@ -19,6 +19,45 @@ The switch (the one place that decides, :func:`use_compiled`):
 from __future__ import annotations
 
 import os
+import sys
+from pathlib import Path
+
+
+def cache_dir() -> Path:
+    """Where numba keeps mmftc's compiled functions: ``NUMBA_CACHE_DIR`` where it is set, else the
+    user's cache folder (``$XDG_CACHE_HOME/mmftc/numba``, ``~/.cache/mmftc/numba``; on Windows
+    ``%LOCALAPPDATA%\\mmftc\\numba``), not the installed package's folders: compiled once per machine
+    and user, and a read-only install does not recompile at every run (docs/performance.md,
+    "Compiling")."""
+    env = os.environ.get("NUMBA_CACHE_DIR", "").strip()
+    if env:
+        return Path(env)
+    if sys.platform.startswith("win"):
+        base = Path(os.environ.get("LOCALAPPDATA") or Path.home() / "AppData" / "Local")
+    else:
+        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return base / "mmftc" / "numba"
+
+
+def _use_cache_dir() -> None:
+    """Point numba's cache at :func:`cache_dir` unless the user did (``NUMBA_CACHE_DIR``); where the
+    folder cannot be made, numba keeps its own choice."""
+    if os.environ.get("NUMBA_CACHE_DIR", "").strip():
+        return
+    d = cache_dir()
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return
+    if not os.access(d, os.W_OK):
+        return
+    if "numba" in sys.modules:      # imported before mmftc: its config has read the environment already
+        sys.modules["numba"].config.CACHE_DIR = str(d)
+    else:
+        os.environ["NUMBA_CACHE_DIR"] = str(d)
+
+
+_use_cache_dir()
 
 try:
     from numba import njit
@@ -63,4 +102,4 @@ class set_compiled:
         _state[0] = self.previous
 
 
-__all__ = ["AVAILABLE", "njit", "set_compiled", "use_compiled"]
+__all__ = ["AVAILABLE", "cache_dir", "njit", "set_compiled", "use_compiled"]

@@ -216,6 +216,25 @@ def cmd_paper(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_warmup(args: argparse.Namespace) -> int:
+    """Compile every compiled path once (``mmftc.warmup``), with a progress bar."""
+    from mmftc._jit import AVAILABLE, cache_dir
+    from mmftc.warmup import PARTS, warmup
+
+    if not AVAILABLE:
+        print("numba is not installed: mmftc runs its numpy reference paths, nothing to compile")
+        return 0
+    print(f"mmftc: compiling {len(PARTS)} parts once for this machine into {cache_dir()} (NUMBA_CACHE_DIR "
+          "overrides it); later runs read them from there")
+    bar = _progress_bar("warmup")
+    times = warmup(None if args.quiet else lambda name, done, total: bar(done, total))
+    for name, cpu in times.items():
+        if name != "total":
+            print(f"  {name:<24} {cpu:6.1f} s CPU")
+    print(f"warm: {times['total']:.1f} s CPU in all")
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from mmftc.bench import print_results, run_bench
 
@@ -689,6 +708,10 @@ def build_parser() -> argparse.ArgumentParser:
                          "state estimator (docs/sensors.md)")
     pp.add_argument("--quiet", "-q", action="store_true")
     pp.set_defaults(func=cmd_paper)
+
+    wu = sub.add_parser("warmup", help="compile every compiled path once, ahead of the first run")
+    wu.add_argument("--quiet", "-q", action="store_true")
+    wu.set_defaults(func=cmd_warmup)
 
     bn = sub.add_parser("bench", help="speed figures (medians, with the machine)")
     bn.add_argument("--json", default=None, help="also write them to this JSON file")
