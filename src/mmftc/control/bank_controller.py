@@ -1,17 +1,23 @@
 """The base of every controller built on the fault-tolerant controller set (``bank.py``).
 
-One step, in order::
+One step, in order (:meth:`BankController._step`)::
 
-    observation -> bank.prepare (linearise once)  -> observer.update (eqs. 19-21)
+    observation -> reference_path (the preview of R_r over the horizon)
+                -> observer.update (eqs. 19-21: the pending sample completed)
                 -> recognise (hook: lambda, and the recognizer's new memory)
+                -> disturbance.update (offset-free tracking, where it is on)
+                -> bank.prepare (linearise once; under an actuation delay, the state predicted
+                   over the commands in flight)
                 -> bank.solve (the QPs of the modes ``select`` names)
                 -> combine (hook: the command from the modes' commands and lambda)
                 -> supervisor (where the controller has one: the envelope kept, ``supervisor.py``)
-                -> observer.record (this sample, for the next update)
+                -> observer.record, disturbance.record (this sample, for the next update)
 
-The run state is one immutable :class:`BankControllerState`: the observer's state, the
-recognizer's memory and the filtered weights.  lambda flows as a value from ``recognise``
-to ``select`` and ``combine``.  The bank's designs and solver workspaces are caches.
+The run state is one immutable :class:`BankControllerState` of nine fields: the observer's
+state, the recognizer's memory, the filtered weights, the healthy steers' model, the last
+reference, the disturbance estimate, the last good command, the supervisor's share and, under
+a delay, the commands sent.  lambda flows as a value from ``recognise`` to ``select`` and
+``combine``.  The bank's designs and solver workspaces are caches.
 
 The bank's settings are parameters of every such controller (:data:`BANK_PARAMS`, their
 defaults those of :class:`MPCConfig`, :class:`ObserverConfig` and :class:`BankConfig`).

@@ -55,7 +55,7 @@ from mmftc.control.scaling import Scaling
 from mmftc.params import MAX_DELAY_STEPS, Vehicle
 from mmftc.vehicle.model import S_STEER, ModelParams, linearise_discretise, steer_map
 
-STATUS_OK, STATUS_FALLBACK, STATUS_INVALID_INPUT = Status.OK, Status.FALLBACK, Status.INVALID_INPUT
+STATUS_OK, STATUS_FALLBACK = Status.OK, Status.FALLBACK
 
 _KAPPA = slice(4, 8)
 _ALPHA = slice(2, 4)

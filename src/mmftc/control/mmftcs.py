@@ -1,10 +1,12 @@
 """The MMFTCS (Fig. 2 of the paper): operating status recognizer + the bank of eight LQR-MPCs
 + the weighted output u = sum_t lambda_t u_t (eq. 23), saturated to the actuator limits.
 
-Every sample: the bank linearises once and the observer updates; the recognizer gives
-lambda_1..8 (first-order filtered, ``weight_filter``); all eight LQR-MPCs solve (each with its own sigma and, for the stuck
-modes, the observer's offset estimate); the command is their weighted sum.  Blending
-all eight is exact; nothing is skipped.
+Every sample (the order of ``bank_controller.py``): the observer updates; the recognizer gives
+lambda_1..8 (sharpened and first-order filtered, ``weight_power``, ``weight_filter``); the bank
+linearises once; all eight LQR-MPCs solve (each with its own sigma and, for the stuck modes, the
+observer's offset estimate, or the magnitudes the recognizer estimates); the command is their
+weighted sum, which the supervisor then checks against the envelope.  Blending all eight is exact;
+nothing is skipped.
 
 Four recognizers can sit in it (``recognizer=``): ``"estimating"`` (the default), matching
 what the actuators deliver with the magnitudes estimated per actuator, which also sets each

@@ -208,11 +208,3 @@ class ResidualFeatures:
         new = tuple(new)
         cs, cm = self.coordinates(new)
         return np.array([cs, cs + cm, cm]), new
-    def features_of(self, residuals, u_cmds) -> np.ndarray:
-        """The features of a whole sequence (n, 6) x (n, 6) -> (n, 3), from the initial state."""
-        s = self.initial_state()
-        out = []
-        for r, u in zip(np.atleast_2d(residuals), np.atleast_2d(u_cmds)):
-            x, s = self.update(s, r, u)
-            out.append(x)
-        return np.array(out).reshape(-1, 3)

@@ -90,10 +90,6 @@ class Variable:
         if not self.terms:
             raise ValueError(f"variable {self.name!r} has no membership functions")
 
-    @property
-    def term_names(self) -> list[str]:
-        return [t for t, _ in self.terms]
-
     def memberships(self, x) -> np.ndarray:
         """Membership of x (batch,) in every term: (batch, n_terms)."""
         return np.stack([mf(x) for _, mf in self.terms], axis=-1)

@@ -41,7 +41,6 @@ def levels(feature_set: str) -> dict[str, tuple[str, ...]]:
     return dict(zip(FEATURE_SETS[feature_set], LEVEL_NAMES))
 
 
-LEVELS = levels("tracking")
 OUTPUT_LEVELS = ("VS", "MS", "S", "M", "B", "MB", "VB", "SB")
 OUTPUT_POINTS = 141   # step 1/140: the output triangles' breakpoints (multiples of 1/7) fall on the grid
 FORMAT_VERSION = 1

@@ -66,7 +66,6 @@ from mmftc.vehicle.tyre import combined_forces
 
 IB, IG, IK, IV, IBA = 0, 1, slice(2, 6), 6, 7
 N_Z = 8
-STATE_LABELS = ("beta", "gamma", "kappa_fl", "kappa_fr", "kappa_rl", "kappa_rr", "v", "b_ay")
 
 RANGES = {"yaw_rate": 3.0, "ax": 30.0, "ay": 30.0, "wheel_speed": 1000.0, "steer": 1.0, "motor_torque": 1e5}
 """Largest magnitude a reading of each channel may have (a sensor's measuring range, SI units);
@@ -260,7 +259,7 @@ class VehicleStateEstimator:
         # gyro
         h[0] = gam
         H[0, IG] = 1.0
-        # lateral acceleration from the tyre forces (pure slip), at the quasi-static loads
+        # lateral acceleration from the tyre forces (combined slip, below), at the quasi-static loads
         fz = self._loads(ax, ay_true_est)
         af = u[0] - beta - b.lf * gam / v
         ar = u[1] - beta + b.lr * gam / v

@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -107,12 +107,6 @@ class Channel:
         """Variance of one reading's error about its mean: the noise and the quantisation
         (uniform, ``q^2 / 12``), unit²."""
         return self.sigma ** 2 + self.quantisation ** 2 / 12.0
-
-    @property
-    def mean_age(self) -> float:
-        """Mean age of the newest sample at a control instant, s: the latency plus half a
-        sample period."""
-        return self.latency + 0.5 / self.rate
 
 
 _DEG = math.pi / 180.0
@@ -346,14 +340,3 @@ class SensorModel:
             values[c] = reading.copy()
             ages[c] = max(float(t - ts), 0.0)
         return Readings(values=values, ages=ages)
-
-
-def channel_table(sensors: SensorSet) -> list[dict[str, float]]:
-    """Every channel's settings and derived per-sample noise, for the docs and ``mmftc sensors``."""
-    out = []
-    for c, ch in sensors.channels.items():
-        row = {"channel": c, "unit": CHANNELS[c][1]}
-        row.update({f.name: getattr(ch, f.name) for f in fields(ch)})
-        row["sigma"] = ch.sigma
-        out.append(row)
-    return out

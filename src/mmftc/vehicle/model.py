@@ -276,10 +276,5 @@ def kinematic_steer(x, v, mp: ModelParams):
     return out
 
 
-def lateral_acceleration(x, v, mp: ModelParams):
-    """a_y = (F_yf + F_yr)/m of the model, m/s²."""
-    return (mp.C_af * x[..., 2] + mp.C_ar * x[..., 3]) / mp.m
-
-
 __all__ = ["ModelParams", "derivatives", "jacobians", "discrete_linear", "linearise_discretise", "predict",
            "zoh_integral", "S_STEER", "S_FRONT", "steer_map", "N_X", "N_U", "G"]

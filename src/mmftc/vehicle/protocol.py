@@ -42,9 +42,6 @@ import numpy as np
 KINEMATIC_STATE_NAMES: tuple[str, ...] = ("X", "Y", "psi", "vx", "vy", "gamma")
 """The first six entries of every plant state, in this order."""
 
-MEASURED_STATE_NAMES: tuple[str, ...] = ("beta", "gamma", "alpha_f", "alpha_r",
-                                         "kappa_fl", "kappa_fr", "kappa_rl", "kappa_rr")
-"""What ``measure`` returns: the control-oriented state x (Section 3.2.1)."""
 
 
 @runtime_checkable
