@@ -3,48 +3,18 @@ random bytes and huge values.  Each one either exits 2 with one line (no traceba
 finishes."""
 
 import json
-import math
 
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from mmftc.cli import main
+from mmftc.userfiles import dump_toml
 
 
-def _toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, float):
-        if math.isnan(v):
-            return "nan"
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return repr(v)
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, str):
-        return json.dumps(v)
-    if isinstance(v, list):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    if isinstance(v, dict):
-        return "{" + ", ".join(f"{json.dumps(k)} = {_toml_value(x)}" for k, x in v.items()) + "}"
-    raise TypeError(v)
-
-
-def _toml(doc: dict) -> str:
-    """Top-level keys first, then each table (dict) as [name], lists of dicts as [[name]]."""
-    head, tables = [], []
-    for k, v in doc.items():
-        if isinstance(v, dict):
-            tables.append(f"[{k}]\n" + "".join(f"{json.dumps(kk)} = {_toml_value(vv)}\n" for kk, vv in v.items()))
-        elif isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
-            for x in v:
-                tables.append(f"[[{k}]]\n" + "".join(f"{json.dumps(kk)} = {_toml_value(vv)}\n"
-                                                     for kk, vv in x.items()))
-        else:
-            head.append(f"{json.dumps(k)} = {_toml_value(v)}\n")
-    return "".join(head) + "\n".join(tables)
+_toml = dump_toml
+"""The files are written by the library's TOML writer (``userfiles.dump_toml``, which reads back as
+the same dict: tests/test_report.py)."""
 
 
 def _deep(n: int):
@@ -135,13 +105,7 @@ def _cput(where, value, in_list: bool):
 
 
 def _campaign_toml(d: dict) -> str:
-    fam = d["families"][0]
-    faults = fam.pop("faults", [])
-    text = "".join(f"{json.dumps(k)} = {_toml_value(v)}\n" for k, v in d.items() if k != "families")
-    text += "[[families]]\n" + "".join(f"{json.dumps(k)} = {_toml_value(v)}\n" for k, v in fam.items())
-    for f in faults:
-        text += "[[families.faults]]\n" + "".join(f"{json.dumps(k)} = {_toml_value(v)}\n" for k, v in f.items())
-    return text
+    return dump_toml(d)
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
