@@ -105,3 +105,34 @@ def test_the_plant_table_without_fmpy_or_without_fmu_is_a_user_error(monkeypatch
     monkeypatch.setitem(sys.modules, "fmpy", None)
     with pytest.raises(UserInputError, match=r"\[plant\] fmu needs FMPy: pip install 'mmftc\[fmi\]'"):
         simulate(sc, make_controller("passive", sc.vehicle, sc.Ts))
+
+
+def test_the_sign_conventions_are_iso_8855():
+    """A left step steer under drive: yaw rate, lateral acceleration and the front slip angle
+    positive, the slip ratios positive (docs/interop.md, "Sign conventions")."""
+    import numpy as np
+
+    from mmftc.params import vehicle_preset
+    from mmftc.vehicle.plant import Plant
+    p = Plant(vehicle_preset())
+    s = p.initial_state(20.0)
+    u = np.array([0.02, 0.0, 200.0, 200.0, 200.0, 200.0])       # 1.15 deg to the left, driving
+    for _ in range(20):
+        s = p.step(s, u, 1.0, 0.05)
+    x = p.measure(s, u)
+    ax, ay = p.accelerations(s, u, 1.0)
+    names = list(p.state_names)
+    assert s[names.index("gamma")] > 0 and s[names.index("psi")] > 0 and s[names.index("Y")] > 0
+    assert ay > 0 and x[2] > 0 and np.all(x[4:8] > 0)
+    assert x[0] == np.arctan2(s[names.index("vy")], s[names.index("vx")])
+
+
+def test_scenario_from_dict_is_public_and_checks_its_fields():
+    import pytest
+
+    import mmftc
+    from mmftc.errors import UserInputError
+    sc = mmftc.scenario_from_dict({"name": "mine", "steps": 10, "steer": {"kind": "step", "angle_deg": 1.0}})
+    assert sc.name == "mine" and sc.n_steps == 10
+    with pytest.raises(UserInputError, match="steps"):
+        mmftc.scenario_from_dict({"name": "x", "steps": -1})

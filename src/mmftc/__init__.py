@@ -22,7 +22,12 @@ from mmftc.params import (ActuatorLimits, MagicFormula, StabilityLimits, TyrePar
                           Vehicle, VehicleParams, surface, vehicle_preset)
 from mmftc.sim.loop import LoopConfig, simulate  # noqa: E402
 from mmftc.sim.metrics import compute_metrics  # noqa: E402
-from mmftc.sim.scenario import Scenario, load_scenario, shipped_scenarios  # noqa: E402
+from mmftc.sim.scenario import Scenario, load_scenario, parse_scenario, shipped_scenarios  # noqa: E402
+
+scenario_from_dict = parse_scenario
+"""A scenario from a dict with the fields of a scenario file (``mmftc.sim.scenario.parse_scenario``):
+``mmftc.scenario_from_dict({"name": "mine", "steps": 100, "steer": {"kind": "step", "angle_deg":
+1.0}})``; a mistake is a UserInputError naming the field (docs/scenarios.md)."""
 from mmftc.sim.trajectory import Trajectory  # noqa: E402
 from mmftc.vehicle.model import ModelParams  # noqa: E402
 from mmftc.vehicle.plant import Plant, PlantConfig  # noqa: E402
@@ -35,7 +40,7 @@ __all__ = [
     "register_controller", "TYPICAL_MODES", "ActuatorFault", "FaultEvent", "FaultPlan",
     "FaultSchedule", "ModeSchedule", "loss_of_effectiveness", "offset", "stuck", "ActuatorLimits",
     "MagicFormula", "StabilityLimits", "TyreParams", "Vehicle", "VehicleParams", "surface",
-    "vehicle_preset", "LoopConfig", "simulate", "compute_metrics", "Scenario", "load_scenario",
+    "vehicle_preset", "LoopConfig", "simulate", "compute_metrics", "Scenario", "load_scenario", "scenario_from_dict",
     "shipped_scenarios", "Trajectory", "ModelParams", "Plant", "PlantConfig", "PlantProtocol", "ReferenceConfig",
     "reference",
 ]

@@ -31,6 +31,23 @@ A plant may keep its own run state (an FMU does): the loop always passes back th
 plant last returned, never branches, and calls ``initial_state`` once at the start of every
 run.  ``measure`` and ``accelerations`` see the inputs being applied because the slip angles
 and the tyre forces depend on them.
+
+Sign conventions (ISO 8855, the vehicle axis system; mmftc's plant, ``Plant.wheel_kinematics``):
+x forward, y to the left, z up; yaw rate ``gamma`` and heading ``psi`` positive turning left
+(counter-clockwise seen from above); sideslip ``beta = atan2(vy, vx)``; road-wheel steer angles
+positive to the left; a wheel's slip angle ``alpha = -atan(v_t / |v_l|)``, with ``v_l``, ``v_t``
+its velocity along and across the wheel (so a front slip angle is positive in a left turn); its
+slip ratio ``kappa = (omega r - v_l) / |v_l|``, positive under drive; wheel torques positive
+driving; ``ax``, ``ay`` the CG's acceleration in the body frame (``ay`` positive in a left turn).
+
+A plant whose steer is a servo state (it follows the command with its own dynamics) reports
+through ``measure`` the slip angles at the steer it has at that instant, which is what its
+tyres feel; the loop's ``u_prev`` is then only what was asked.  For a car without a rear steer
+the scenario's layout is ``front-steer-only``: the controllers' model has no rear-steer column
+and the actuator limits hold ``delta_r`` at 0, so the plant is never asked for one.  The loop
+starts a run with the actuators at the speed-holding torques of the scenario's ``[vehicle]`` car
+(``vehicle.reference.speed_hold_torques``); a plant whose resistances differ from that car's
+starts with torques that do not hold its speed exactly.
 """
 
 from __future__ import annotations
