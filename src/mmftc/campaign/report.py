@@ -31,6 +31,7 @@ figure that cannot be drawn is replaced by a sentence saying why; the report nev
 from __future__ import annotations
 
 import base64
+import functools
 import html
 import json
 import math
@@ -53,16 +54,11 @@ COST_FLOOR = 1e-5
 on the log axes."""
 GROUP_COLOURS = {"steer": "C0", "motor": "C1", "steer+motor": "C2", "mode": "C3", "other": "C7"}
 WORST_N = 10
-_BETA_LIMIT = None
-
-
+@functools.cache
 def _sideslip_limit() -> float:
     """The presets' sideslip limit (all share it), for telling |β| from |κ| where a run broke both."""
-    global _BETA_LIMIT
-    if _BETA_LIMIT is None:
-        from mmftc.params import StabilityLimits
-        _BETA_LIMIT = float(StabilityLimits().sideslip)
-    return _BETA_LIMIT
+    from mmftc.params import StabilityLimits
+    return float(StabilityLimits().sideslip)
 
 
 # ---- what a fault is ---------------------------------------------------------------------------
@@ -354,14 +350,23 @@ def plot_stable_vs_magnitude(rows, path: Path, controllers) -> str | None:
     for ax in axes.flat[len(panels):]:
         ax.axis("off")
     width = 0.8 / max(1, len(controllers))
+    cells: dict[tuple, list] = defaultdict(list)     # (group, kind, controller, label) -> rows
+    units: dict[tuple, str] = {}
+    labels: dict[tuple, set] = defaultdict(set)
+    for r in sel:
+        unit, val, lab = magnitude_label(r)
+        panel = (actuator_group(r), r["fault_kind"])
+        cells[panel + (r["controller"], lab)].append(r)
+        labels[panel].add((val, lab))
+        if unit:
+            units.setdefault(panel, unit)
     for ax, (g, kind) in zip(axes.flat, panels):
-        rs = [r for r in sel if actuator_group(r) == g and r["fault_kind"] == kind]
-        labs = sorted({magnitude_label(r)[1:] for r in rs})
-        unit = next((magnitude_label(r)[0] for r in rs if magnitude_label(r)[0]), "")
+        labs = sorted(labels[(g, kind)])
+        unit = units.get((g, kind), "")
         for ci, c in enumerate(controllers):
             xs, st, inr = [], [], []
             for j, (_, lab) in enumerate(labs):
-                at = [r for r in rs if r["controller"] == c and magnitude_label(r)[2] == lab]
+                at = cells.get((g, kind, c, lab))
                 if at:
                     xs.append(j + (ci - (len(controllers) - 1) / 2) * width)
                     st.append(np.mean([bool(r["stable"]) for r in at]))

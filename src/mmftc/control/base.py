@@ -110,35 +110,13 @@ class Observation:
                     bad.append(name)
                     if first:
                         return bad
-            if self.mu_wheels is not None:
-                try:
-                    w = np.asarray(self.mu_wheels, dtype=float)
-                    ok = w.shape == (4,) and bool(((w > 0.0) & (w <= OBSERVATION_LIMITS["mu_wheels"][1])).all())
-                except (TypeError, ValueError):
-                    ok = False
-                if not ok:
-                    bad.append("mu_wheels")
+            for name, value, shape, lo_open in (("mu_wheels", self.mu_wheels, (4,), True),
+                                                ("x_noise_std", self.x_noise_std, (8,), False),
+                                                ("noise_scale", self.noise_scale, (2,), False)):
+                if value is not None and not _within(value, shape, *OBSERVATION_LIMITS[name], lo_open):
+                    bad.append(name)
                     if first:
                         return bad
-            if self.x_noise_std is not None:
-                try:
-                    f = np.asarray(self.x_noise_std, dtype=float)
-                    ok = f.shape == (8,) and bool(((f >= 0.0) & (f <= OBSERVATION_LIMITS["x_noise_std"])).all())
-                except (TypeError, ValueError):
-                    ok = False
-                if not ok:
-                    bad.append("x_noise_std")
-                    if first:
-                        return bad
-            if self.noise_scale is not None:
-                lo, hi = OBSERVATION_LIMITS["noise_scale"]
-                try:
-                    f = np.asarray(self.noise_scale, dtype=float)
-                    ok = f.shape == (2,) and bool(((f >= lo) & (f <= hi)).all())
-                except (TypeError, ValueError):
-                    ok = False
-                if not ok:
-                    bad.append("noise_scale")
         return bad
 
     @property
@@ -176,7 +154,7 @@ OBSERVATION_LIMITS: dict[str, Any] = {
     "t": (0.0, 1e9),
     "noise_scale": (0.01, 100.0),
     "mu_wheels": (0.0, 1.5),
-    "x_noise_std": 1.0,
+    "x_noise_std": (0.0, 1.0),
 }
 """The plausible range of every measured field of an :class:`Observation` (SI units): for the
 arrays, the largest magnitude of each entry (|beta|, |alpha| <= pi/2 rad, |gamma| <= 10 rad/s,
@@ -186,6 +164,16 @@ given, four frictions in (0, 1.5]; ``x_noise_std``, when given, eight standard d
 [0, 1].  A value outside,
 or not finite, makes the observation not ``valid``."""
 _ARRAY_FIELDS = ("x", "ref", "u_prev")
+
+
+def _within(value, shape: tuple, lo: float, hi: float, lo_open: bool) -> bool:
+    """An optional array field of an observation: the shape, every entry finite in [lo, hi]
+    ((lo, hi] with ``lo_open``)."""
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        return False
+    return a.shape == shape and bool((((a > lo) if lo_open else (a >= lo)) & (a <= hi)).all())
 _SCALAR_FIELDS = ("v", "v_ref", "delta_driver", "mu", "ax", "ay", "t")
 
 
