@@ -67,17 +67,17 @@ def qp_kernels(horizons=(1, 2, 3, 5, 10, 20), repeat=200):
 
 
 def _cold_daqp(h, scenario):
-    orig = lqr_mpc.LQRMPC._qp
+    orig = lqr_mpc.LQRMPC.solve_qp
 
     def cold(self, *a):
         self._ws.model = None                 # a new daqp.Model for every solve
         return orig(self, *a)
 
-    lqr_mpc.LQRMPC._qp = cold
+    lqr_mpc.LQRMPC.solve_qp = cold
     try:
         return binding_steps(h, "condensed", scenario)
     finally:
-        lqr_mpc.LQRMPC._qp = orig
+        lqr_mpc.LQRMPC.solve_qp = orig
 
 
 def _least_disturbed(runs):

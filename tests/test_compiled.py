@@ -317,7 +317,7 @@ def test_one_switch_selects_the_path_of_the_whole_stack():
 
 
 def test_nothing_compiled_runs_on_the_reference_path(monkeypatch):
-    from mmftc.control import fastqp, riccati
+    from mmftc.control import activeset, chol6, fastqp, riccati
     from mmftc.vehicle import fastplant
 
     def boom(*a, **k):
@@ -327,7 +327,7 @@ def test_nothing_compiled_runs_on_the_reference_path(monkeypatch):
     with set_compiled(False):
         plant = Plant(veh)
         bank = ControllerBank(veh, 0.05)
-        for mod in (K, fastplant, fastqp, riccati):
+        for mod in (K, fastplant, fastqp, riccati, activeset, chol6):
             for name in dir(mod):
                 if hasattr(getattr(mod, name), "py_func"):          # a numba dispatcher
                     monkeypatch.setattr(mod, name, boom)

@@ -141,7 +141,7 @@ def test_failed_qp_falls_back_to_the_clipped_lqr_law(monkeypatch):
     ctrl = bank.controllers[8]
     d = bank.design(8, 20.0, 1.0)
     ok = ctrl.solve(m, d, x, x, x, np.zeros(2), np.zeros(6))
-    monkeypatch.setattr(type(ctrl), "_qp", lambda self, *a: (np.zeros(len(a[1])), STATUS_FALLBACK, 0))
+    monkeypatch.setattr(type(ctrl), "solve_qp", lambda self, *a: (np.zeros(len(a[1])), STATUS_FALLBACK, 0))
     bad = ctrl.solve(m, d, x, x, x, np.zeros(2), np.zeros(6))
     assert bad.status == STATUS_FALLBACK and np.all(np.isfinite(bad.u))
     assert np.all(np.abs(bad.u) <= np.asarray(veh.limits.u_max))

@@ -11,7 +11,8 @@ from scipy.linalg import null_space, solve_discrete_are
 
 from mmftc import _jit
 from mmftc.control import riccati
-from mmftc.control.bank import BankConfig, ControllerBank, StepContext
+from mmftc.control.problem import QPModes, QPSample, QPShared
+from mmftc.control.bank import BankConfig, ControllerBank
 from mmftc.control.base import Observation
 from mmftc.control.lqr_mpc import STATUS_FALLBACK, MPCConfig, design_lqr, invariant_rows, step_model
 from mmftc.control.registry import make_controller
@@ -121,15 +122,15 @@ def test_recursion_holds_the_dare_solution_and_gives_the_lqr_law(free_vehicle, m
 
     ws = riccati.RiccatiWorkspace(1, horizon)
     lim = free_vehicle.limits
-    k = {"sx": sx, "su": su, "q": np.diag(Qy).copy(), "umax": np.asarray(lim.u_max),
-         "step": np.asarray(lim.rate_max[:2]) * 0.05, "lims6": np.full(6, 1e3), "slack_q": 1e6, "slack_l": 1e4}
+    shared = QPShared(sx, su, np.diag(F).copy(), np.asarray(lim.rate_max[:2]) * 0.05, 1e6, 1e4, False, 1.0)
+    umax = np.r_[lim.u_max, lim.u_max].astype(float)
     rng = np.random.default_rng(mode + 10 * horizon)
     for _ in range(4):
         xi = V @ (V.T @ (rng.normal(size=8) * 0.01)) * sx
-        ctx = StepContext(model=m, mp=mp, xi0=xi, xi_ref=np.zeros(8), ref=np.zeros((horizon, 8)),
-                          steer_now=np.zeros(2), v=v, mu=1.0)
-        ws.unconstrained(m, ctx, k, np.diag(F).copy(), False, sigma[None, :].copy(), np.zeros((1, 6)), P[None],
-                         np.diag(Qy)[None, :].copy())
+        sample = QPSample(m.Phi, m.B_xi, m.g, xi, np.zeros((horizon, 8)), np.zeros(8), np.zeros(2), umax,
+                          np.full(8, 1e3))
+        ws.unconstrained(sample, shared, QPModes(sigma[None, :].copy(), np.zeros((1, 6)), P[None],
+                                                 np.diag(Qy)[None, :].copy()))
         assert ws.FEAS[0]
         for j in range(horizon + 1):
             np.testing.assert_allclose(V.T @ ws.Pst[0, j] @ V, Pr, rtol=1e-9, atol=1e-9 * np.abs(Pr).max())
@@ -315,8 +316,8 @@ def test_an_active_set_that_does_not_finish_hands_the_mode_to_daqp(monkeypatch):
     ric.solve(ctx, range(1, 9), dh)
     ws = ric._ric_ws[8]
     i = int(np.flatnonzero(ric.binding)[0])
-    assert ws.active_set(i, ric._k, True, max_iter=1)[0] == 1      # not converged
-    assert ws.active_set(i, ric._k, True)[0] == 0
+    assert ws.active_set(i, ric.shared, max_iter=1)[0] == 1      # not converged
+    assert ws.active_set(i, ric.shared)[0] == 0
 
     orig = riccati.RiccatiWorkspace.active_set
     monkeypatch.setattr(riccati.RiccatiWorkspace, "active_set",

@@ -19,8 +19,8 @@ from mmftc._jit import use_compiled
 from mmftc.control.lqr_mpc import (LQRMPC, STATUS_OK, LQRDesign, MPCConfig, MPCResult, StepModel,
                                    design_lqr, predict_free, predict_over_delay, step_model)
 from mmftc.control.disturbance import DisturbanceConfig, DisturbanceObserver
-from mmftc.control.envelope import EnvelopeConfig
 from mmftc.control.observer import ObserverConfig, StuckFaultObserver
+from mmftc.control.problem import QPModes, QPSample, QPShared
 from mmftc.control.scaling import Scaling
 from mmftc.faults import TypicalMode, typical_modes
 from mmftc.params import Vehicle
@@ -148,12 +148,8 @@ class ControllerBank:
         self._fast_stack: dict[tuple, tuple] = {}
         self._qw_cache: dict[tuple, np.ndarray] = {}
         self._lost_sigma = float(self.config.mpc.stuck_steer_sigma)
-        self._Fd = np.ascontiguousarray(np.diag(self.config.mpc.Fm))
-        k0 = self.controllers[next(iter(self.controllers))]._k
-        self._k = {n: k0[n] for n in ("sx", "su", "umax", "step")}
-        stable = EnvelopeConfig(enabled=False).limits(vehicle, 1.0, 1.0)[2:]   # the stable slip ranges
-        self._k.update(lims6=np.ascontiguousarray(stable / k0["sx"][2:]), slack_q=float(self.config.mpc.slack_quadratic),
-                       slack_l=float(self.config.mpc.slack_linear))
+        self.shared: QPShared = self.controllers[next(iter(self.controllers))].problem.shared
+        """What every mode's QP shares (``control/problem.py``), as the compiled kernels take it."""
         self._lims_cache: dict[tuple, np.ndarray] = {}
         self._umax = np.asarray(vehicle.limits.u_max, dtype=float)
         self._tq = np.empty(4)
@@ -295,7 +291,7 @@ class ControllerBank:
     def _over_delay(self, m: StepModel, xi0, steer, in_flight, belief):
         """``predict_over_delay`` with the actuators' magnitude and steer-rate limits."""
         sig, dl = (None, None) if belief is None else belief
-        return predict_over_delay(m, xi0, steer, in_flight, sig, dl, self._umax, self._k["step"])
+        return predict_over_delay(m, xi0, steer, in_flight, sig, dl, self._umax, self.shared.steer_step)
 
     def solve(self, ctx: StepContext, modes: Iterable[int], delta_hat, magnitudes=None) -> dict[int, MPCResult]:
         """Each named mode's LQR-MPC command.  ``magnitudes``: (sigma, Delta_u), arrays (len(modes), 6)
@@ -323,8 +319,8 @@ class ControllerBank:
         v_key = (tuple(modes), self.grid_speed(ctx.v), round(ctx.mu, 3))
         stack = self._fast_stack.get(v_key)
         if stack is None:
-            SIG = np.array([self.controllers[n]._sig for n in modes])
-            MASK = np.array([self.controllers[n]._mask for n in modes], dtype=bool)
+            SIG = np.array([self.controllers[n].problem.sigma for n in modes])
+            MASK = np.array([self.controllers[n].problem.offset_mask for n in modes], dtype=bool)
             PP = np.array([self.design(n, ctx.v, ctx.mu).P for n in modes])
             QW = self._weights(SIG, ctx.mu)
             stack = self._fast_stack[v_key] = (SIG, MASK, PP, QW)
@@ -345,7 +341,7 @@ class ControllerBank:
             return self._solve_riccati(ctx, modes, SIG, DH, PP, QW)
         ws = self._condensed(ctx, SIG, DH, PP, QW)
         self._last_feas = ws.FEAS
-        su = self._k["su"]
+        su = self.shared.u_scale
         U = (ws.ZU[:, :6] * su).clip(ws.LO, ws.HI)
         out = {}
         for i, n in enumerate(modes):
@@ -374,14 +370,16 @@ class ControllerBank:
         ws = self._fast_ws.get(len(SIG))
         if ws is None:
             ws = self._fast_ws[len(SIG)] = self._fast.BankWorkspace(len(SIG), cfg.horizon, cfg.soft_constraints)
-        k = self._k
         m = ctx.model
-        self._fast.predict_into(m.Phi, m.B_xi, m.g, ctx.xi0, ws.Ew, ws.e0, ws.Tw, ws.t0, float(self.S[3, 1]))
-        self._fast.assemble_all(ws.Ew, ws.e0, ws.Tw, ws.t0, ctx.ref, ctx.xi_ref, ctx.steer_now,
-                                k["sx"], k["su"], QW, self._Fd,
-                                self._umax12(ctx), k["step"], self._lims8(ctx), k["slack_q"], k["slack_l"], SIG, DH, PP,
-                                ws.H, ws.F, ws.A, ws.BHI, ws.BLO, ws.ZU, ws.LO, ws.HI, ws.FEAS, ws.L, ws.y)
+        self._fast.predict_into(m.Phi, m.B_xi, m.g, ctx.xi0, ws.Ew, ws.e0, ws.Tw, ws.t0, self.shared.s_rear)
+        self._fast.assemble_all(ws.pred, self.qp_sample(ctx), self.shared, QPModes(SIG, DH, PP, QW), ws.out)
         return ws
+
+    def qp_sample(self, ctx: StepContext) -> QPSample:
+        """This sample's data of every mode's QP (``control/problem.py``), as the kernels take it."""
+        m = ctx.model
+        return QPSample(m.Phi, m.B_xi, m.g, ctx.xi0, ctx.ref, ctx.xi_ref, ctx.steer_now, self._umax12(ctx),
+                        self._lims8(ctx))
 
     def _umax12(self, ctx: StepContext) -> np.ndarray:
         """(12) the limits on the commands and on what is delivered at this sample (the tyres' torque
@@ -397,8 +395,8 @@ class ControllerBank:
     def _daqp(self, ws, i: int, n: int) -> MPCResult:
         """Mode n's condensed QP (row i of the workspace) by its DAQP workspace, warm from the last
         active set it solved; a failed solve gives the unconstrained optimum clipped, counted."""
-        su, n_u = self._k["su"], ws.n_u
-        z, status, iters = self.controllers[n]._qp(ws.H[i], ws.F[i], ws.A[i], ws.BHI[i], ws.BLO[i])
+        su, n_u = self.shared.u_scale, ws.n_u
+        z, status, iters = self.controllers[n].solve_qp(ws.H[i], ws.F[i], ws.A[i], ws.BHI[i], ws.BLO[i])
         if status != STATUS_OK:
             z = np.concatenate([np.clip(ws.ZU[i], ws.BLO[i, :n_u], ws.BHI[i, :n_u]), np.zeros(ws.n - n_u)])
         slack = float(np.max(z[n_u:ws.n])) if ws.n > n_u else 0.0
@@ -413,12 +411,12 @@ class ControllerBank:
         rws = self._ric_ws.get(len(modes))
         if rws is None:
             rws = self._ric_ws[len(modes)] = self._ric.RiccatiWorkspace(len(modes), cfg.horizon)
-        k = self._k
-        soft = bool(cfg.soft_constraints)
-        lims = self._lims8(ctx)
+        shared = self.shared
+        soft = shared.soft
+        sample = self.qp_sample(ctx)
+        lims = sample.lims
         self.envelope_handovers = 0
-        rws.unconstrained(ctx.model, ctx, k, self._Fd, soft, SIG, DH, PP, QW, float(self.S[3, 1]), lims[2:],
-                          self._umax12(ctx))
+        rws.unconstrained(sample, shared, QPModes(SIG, DH, PP, QW))
         # the envelope's beta and gamma rows, which the active set does not hold: a mode whose
         # optimum leaves them goes to the condensed QP (the same problem, every row)
         body = np.zeros(len(modes), dtype=np.bool_)
@@ -426,7 +424,7 @@ class ControllerBank:
             self._ric.body_violations(rws.YO, float(lims[0]), float(lims[1]), body)
         feas_all = rws.FEAS & ~body
         self._last_feas = feas_all
-        su = k["su"]
+        su = shared.u_scale
         U = (rws.ZU[:, 0, :] * su).clip(rws.LO, rws.HI)
         out = {}
         for i, (n, feasible, leaves) in enumerate(zip(modes, feas_all.tolist(), body.tolist())):
@@ -437,7 +435,7 @@ class ControllerBank:
                 status = 1
                 self.envelope_handovers += 1
             else:
-                status, iters = rws.active_set(i, k, soft, self._warm.get(n) if self.warm_start else None)
+                status, iters = rws.active_set(i, shared, self._warm.get(n) if self.warm_start else None)
                 if status == 0 and soft and (np.abs(rws.body_outputs(i)) > lims[:2] + 1e-9).any():
                     status = 1
                     self.envelope_handovers += 1

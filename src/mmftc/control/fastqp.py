@@ -20,12 +20,7 @@ import numpy as np
 
 from mmftc._jit import njit
 
-INF = 1e30
-N_GROUPS = 3
-"""Slacks per predicted sample (``lqr_mpc.SOFT_GROUP``: slip angles, slip ratios, beta and gamma)."""
-RATE_MIN_SIGMA = 0.05
-"""Below this effectiveness the steer-rate bound on what is delivered is not put on the command
-(an actuator that delivers almost none of its command is not rate-limited by it)."""
+from mmftc.control.problem import INF, N_GROUPS, RATE_MIN_SIGMA, CondensedQPs, QPPrediction  # noqa: F401
 
 
 @njit(cache=True)
@@ -56,23 +51,22 @@ def _cholesky_solve(Hm, b, n, L, y):
 
 
 @njit(cache=True)
-def assemble_all(Ew, e0, Tw, t0, REF, xi_ref, steer_now,
-                 sx, su, QW, Fd, umax, step, lims, slack_q, slack_l,
-                 SIG, DH, PP,
-                 H, F, A, BHI, BLO, ZU, LO, HI, FEAS, L, y):
-    """Fill the QP data of every mode (see the module docstring); shapes:
-
-    Ew (rho, 8, n_u), e0 (rho, 8), Tw (8, n_u), t0 (8): the shared prediction (unscaled);
-    REF (rho, 8): the reference R_r at k+1..k+rho; xi_ref (8): the terminal one in xi coordinates;
-    SIG, DH (M, 6), PP (M, 8, 8), QW (M, 8): each mode's sigma, offsets Delta_u, terminal weight and
-    tracking weights (the diagonal of Qy, ``MPCConfig.weights``);
-    out: H (M, n, n), F (M, n), A (M, m, n), BHI, BLO (M, n + m), ZU (M, n_u) the unconstrained
-    scaled inputs, LO, HI (M, 6) the first step's command bounds, FEAS (M) the feasibility of ZU.
-    n = n_u + n_slack, m = 2 (rho - 1) + 2 * 8 rho (soft rows) or 2 (rho - 1) without slack;
-    lims (8): the soft limits on the eight predicted states, scaled (``envelope.py``), three slacks
-    per sample (``lqr_mpc.SOFT_GROUP``); umax (12): the command limits, then the limits on what the
-    actuators deliver (the wheel torques: what the tyres pass on, ``EnvelopeConfig.torque_limits``).
+def assemble_all(pred, sample, shared, modes, out):
+    """Fill the QP data of every mode (see the module docstring).  In (``control/problem.py``):
+    ``pred`` a ``QPPrediction``, the shared prediction (unscaled); ``sample`` a ``QPSample`` (its
+    reference, terminal reference, steer in force, limits ``umax`` (12: the commands', then what
+    the actuators deliver, the wheel torques at what the tyres pass on) and soft limits ``lims``
+    (8, scaled); its model is not read: the prediction holds it); ``shared`` a ``QPShared``;
+    ``modes`` a ``QPModes`` (each mode's sigma, offsets, terminal weight and tracking weights).
+    Out: ``out`` a ``CondensedQPs`` (n = n_u + n_slack, m = 2 (rho - 1) + 2 * 8 rho rows with soft
+    limits, 2 (rho - 1) without; three slacks per sample, ``problem.SOFT_GROUP``).
     """
+    Ew, e0, Tw, t0 = pred
+    REF, xi_ref, steer_now, umax, lims = sample.ref, sample.xi_ref, sample.steer_now, sample.umax, sample.lims
+    sx, su, Fd, step = shared.x_scale, shared.u_scale, shared.F, shared.steer_step
+    slack_q, slack_l = shared.slack_quadratic, shared.slack_linear
+    SIG, DH, PP, QW = modes
+    H, F, A, BHI, BLO, ZU, LO, HI, FEAS, L, y = out
     rho = e0.shape[0]
     n_u = 6 * rho
     M = SIG.shape[0]
@@ -262,3 +256,8 @@ class BankWorkspace:
         self.Tw = np.zeros((8, n_u))
         self.t0 = np.zeros(8)
         self.n_u, self.n = n_u, n
+        self.pred = QPPrediction(self.Ew, self.e0, self.Tw, self.t0)
+        """The prediction :func:`predict_into` fills, as :func:`assemble_all` takes it."""
+        self.out = CondensedQPs(self.H, self.F, self.A, self.BHI, self.BLO, self.ZU, self.LO, self.HI,
+                                self.FEAS, self.L, self.y)
+        """:func:`assemble_all`'s outputs (the arrays above)."""

@@ -50,19 +50,15 @@ from scipy.linalg import null_space, solve_discrete_are
 
 from mmftc.control.base import Status
 from mmftc.control.envelope import EnvelopeConfig
-from mmftc.control.fastqp import N_GROUPS, RATE_MIN_SIGMA
+from mmftc.control.fastqp import RATE_MIN_SIGMA
+from mmftc.control.problem import INF, SOFT_GROUP, ModeQP  # noqa: F401 - SOFT_GROUP re-exported
 from mmftc.control.scaling import Scaling
 from mmftc.params import MAX_DELAY_STEPS, Vehicle
 from mmftc.vehicle.model import S_STEER, ModelParams, linearise_discretise, steer_map
 
 STATUS_OK, STATUS_FALLBACK = Status.OK, Status.FALLBACK
 
-_KAPPA = slice(4, 8)
-_ALPHA = slice(2, 4)
-_INF = 1e30
-SOFT_GROUP = (2, 2, 0, 0, 1, 1, 1, 1)
-"""The slack each predicted state's soft limit shares, per sample: 0 the slip angles, 1 the slip
-ratios, 2 beta and gamma (the envelope's body motion)."""
+_INF = INF
 
 
 def _diag(value, n: int, name: str) -> np.ndarray:
@@ -377,49 +373,13 @@ class LQRMPC:
         if self.scaling is None:
             self.scaling = Scaling.for_vehicle(self.vehicle)
         self._ws = _Workspace()
-        self._sig = np.maximum(np.asarray(self.sigma, dtype=float), self.config.min_sigma)
-        self._mask = np.asarray(self.offset_mask, dtype=bool)
-        self._build_static()
-
-    def _build_static(self) -> None:
-        """Everything of the QP that depends only on the configuration (built once)."""
-        cfg, lim = self.config, self.vehicle.limits
-        rho = cfg.horizon
-        sx = np.asarray(self.scaling.x_scale)
-        su = np.asarray(self.scaling.u_scale)
-        n_u = 6 * rho
-        n_slack = N_GROUPS * rho if cfg.soft_constraints else 0
-        k = {}
-        k["sx"], k["su"], k["rho"], k["n_u"], k["n_slack"] = sx, su, rho, n_u, n_slack
-        k["dbig"] = np.tile(self._sig * su, rho)
-        k["q"] = cfg.weights(self._sig, lim.rear_steer)
-        k["Fblk"] = np.kron(np.eye(rho), cfg.Fm)
-        k["umax"] = np.asarray(lim.u_max)
-        k["usc"] = np.tile(su, rho)
-        k["step"] = np.asarray(lim.rate_max[:2]) * self.Ts
-        n = n_u + n_slack
-        R_ = np.zeros((2 * (rho - 1), n))
-        for j in range(1, rho):
-            for a in (0, 1):
-                R_[2 * (j - 1) + a, 6 * j + a] = su[a]
-                R_[2 * (j - 1) + a, 6 * (j - 1) + a] = -su[a]
-        k["R"] = R_
-        S_ = np.zeros((rho, 8, N_GROUPS * rho))
-        for j in range(rho):
-            for i, grp in enumerate(SOFT_GROUP):
-                S_[j, i, N_GROUPS * j + grp] = 1.0
-        k["S2"] = S_.reshape(8 * rho, N_GROUPS * rho)
-        k["Hslack"] = np.eye(n_slack) * 2.0 * cfg.slack_quadratic
-        k["fslack"] = np.full(n_slack, cfg.slack_linear)
-        k["inf_rows"] = np.full(8 * rho, _INF)
-        k["slack_hi"] = np.full(n_slack, _INF)
-        k["slack_lo"] = np.zeros(n_slack)
-        k["ref_scale"] = 1.0 / sx
-        self._k = k
+        self.problem = ModeQP.build(self.vehicle, self.Ts, self.sigma, self.offset_mask, self.config,
+                                    self.scaling, self.name)
+        """The mode's QP, the part fixed when it is built (``control/problem.py``): every solver reads it."""
 
     def offset(self, delta_hat) -> np.ndarray:
         """The part of the observer's estimate this mode uses."""
-        return np.where(self._mask, np.asarray(delta_hat, dtype=float), 0.0)
+        return self.problem.offset(delta_hat)
 
     def solve(self, model: StepModel, design: LQRDesign, xi0, ref, xi_ref, steer_now, delta_hat,
               prediction: "Prediction | None" = None, magnitudes=None, lims=None, mu: float = 1.0,
@@ -435,12 +395,13 @@ class LQRMPC:
         own friction and the model's speed.  ``mu``: the road friction of the tracking weights.
         ``umax``: this sample's limits on the commands and on what is delivered (12, SI: the second six
         the tyres' torque bound); None: the actuators' on both."""
-        k = self._k
-        rho, n_u, n_slack = k["rho"], k["n_u"], k["n_slack"]
-        sx, su = k["sx"], k["su"]
+        qp = self.problem
+        rho, n_u, n_slack = qp.horizon, qp.n_u, qp.n_slack
+        sx, su = qp.x_scale, qp.u_scale
         if magnitudes is None:
-            sig, dhat, dbig = self._sig, self.offset(delta_hat), k["dbig"]
-            q = k["q"] if mu >= 1.0 else self.config.weights(sig, self.vehicle.limits.rear_steer, mu)
+            sig, dhat = qp.sigma, qp.offset(delta_hat)
+            dbig = np.tile(sig * su, rho)
+            q = qp.weights if mu >= 1.0 else self.config.weights(sig, self.vehicle.limits.rear_steer, mu)
         else:
             sig = np.maximum(np.asarray(magnitudes[0], dtype=float), self.config.min_sigma)
             dhat = np.asarray(magnitudes[1], dtype=float)
@@ -459,43 +420,46 @@ class LQRMPC:
         tc = (pr.Tw @ wconst + pr.t0 - np.asarray(xi_ref, dtype=float)) / sx
         QE = Eu * q[None, :, None]
         PT = design.P @ Tu
-        H = 2.0 * (np.einsum("jkn,jkm->nm", Eu, QE) + Tu.T @ PT + k["Fblk"])
+        H = 2.0 * (np.einsum("jkn,jkm->nm", Eu, QE) + Tu.T @ PT + qp.input_weight)
         f = 2.0 * (np.einsum("jkn,jk->n", QE, c) + PT.T @ tc)
 
         # hard bounds on the scaled commands: command limits, delivered limits, steer rate
-        umax, wmax = (k["umax"], k["umax"]) if umax is None else (np.asarray(umax[:6], dtype=float),
+        umax, wmax = (qp.u_max, qp.u_max) if umax is None else (np.asarray(umax[:6], dtype=float),
                                                                    np.asarray(umax[6:], dtype=float))
         lo = np.tile(np.maximum(-umax, (-wmax - dhat) / sig), rho)
         hi = np.tile(np.minimum(umax, (wmax - dhat) / sig), rho)
         steer_now = np.asarray(steer_now, dtype=float)[:2]
         rated = sig[:2] >= RATE_MIN_SIGMA
-        lo[:2] = np.where(rated, np.maximum(lo[:2], (steer_now - k["step"] - dhat[:2]) / sig[:2]), lo[:2])
-        hi[:2] = np.where(rated, np.minimum(hi[:2], (steer_now + k["step"] - dhat[:2]) / sig[:2]), hi[:2])
+        step = qp.steer_step
+        lo[:2] = np.where(rated, np.maximum(lo[:2], (steer_now - step - dhat[:2]) / sig[:2]), lo[:2])
+        hi[:2] = np.where(rated, np.minimum(hi[:2], (steer_now + step - dhat[:2]) / sig[:2]), hi[:2])
         hi = np.maximum(hi, lo)                     # an offset beyond the limits: pin to the edge
-        lo_s, hi_s = lo / k["usc"], hi / k["usc"]
+        usc = np.tile(su, rho)
+        lo_s, hi_s = lo / usc, hi / usc
 
-        rate = k["step"] / sig[:2]
-        blocks, bu, bl = [k["R"]], [np.tile(rate, rho - 1)], [-np.tile(rate, rho - 1)]
+        rate = step / sig[:2]
+        blocks, bu, bl = [qp.rate_rows], [np.tile(rate, rho - 1)], [-np.tile(rate, rho - 1)]
         if n_slack:
             if lims is None:
                 lims = self.config.envelope.limits(self.vehicle, self.vehicle.tyre.mu, model.v)
             lim_s = np.tile(np.minimum(np.asarray(lims, dtype=float) / sx, _INF), rho)
             Xs2 = Eu.reshape(8 * rho, n_u)                      # every predicted state
-            x0f = (c + ref * k["ref_scale"]).reshape(-1)        # its scaled value at u = 0
-            blocks.append(np.hstack([Xs2, -k["S2"]]))           # x - s <= lim
-            blocks.append(np.hstack([Xs2, k["S2"]]))            # x + s >= -lim
-            bu += [lim_s - x0f, k["inf_rows"]]
-            bl += [-k["inf_rows"], -lim_s - x0f]
+            x0f = (c + ref / sx).reshape(-1)                    # its scaled value at u = 0
+            inf_rows = np.full(8 * rho, _INF)
+            blocks.append(np.hstack([Xs2, -qp.slack_map]))      # x - s <= lim
+            blocks.append(np.hstack([Xs2, qp.slack_map]))       # x + s >= -lim
+            bu += [lim_s - x0f, inf_rows]
+            bl += [-inf_rows, -lim_s - x0f]
             Hs = np.zeros((n_u + n_slack, n_u + n_slack))
             Hs[:n_u, :n_u] = H
-            Hs[n_u:, n_u:] = k["Hslack"]
+            Hs[n_u:, n_u:] = np.eye(n_slack) * 2.0 * qp.slack_quadratic
             H = Hs
-            f = np.concatenate([f, k["fslack"]])
+            f = np.concatenate([f, np.full(n_slack, qp.slack_linear)])
         Acon = np.vstack(blocks)
-        b_hi = np.concatenate([hi_s, k["slack_hi"], *bu])
-        b_lo = np.concatenate([lo_s, k["slack_lo"], *bl])
+        b_hi = np.concatenate([hi_s, np.full(n_slack, _INF), *bu])
+        b_lo = np.concatenate([lo_s, np.zeros(n_slack), *bl])
 
-        z, status, iters = self._qp(H, f, Acon, b_hi, b_lo)
+        z, status, iters = self.solve_qp(H, f, Acon, b_hi, b_lo)
         if status != STATUS_OK:
             z_u = np.linalg.solve(H[:n_u, :n_u], -f[:n_u])
             z = np.concatenate([np.clip(z_u, lo_s, hi_s), np.zeros(n_slack)])
@@ -503,7 +467,10 @@ class LQRMPC:
         slack = float(np.max(z[n_u:])) if n_slack else 0.0
         return MPCResult(u=np.clip(u, lo[:6], hi[:6]), status=status, slack=max(slack, 0.0), iterations=iters)
 
-    def _qp(self, H, f, A, bu, bl):
+    def solve_qp(self, H, f, A, bu, bl) -> tuple[np.ndarray, int, int]:
+        """The condensed QP min z'Hz/2 + f'z subject to bl <= [z; A z] <= bu (the first len(z) rows
+        are bounds on z) by this controller's DAQP workspace, warm from its last working set:
+        (z, status, iterations); a failed solve is (zeros, ``STATUS_FALLBACK``, iterations)."""
         ws = self._ws
         H = np.ascontiguousarray(H)
         A = np.ascontiguousarray(A)
