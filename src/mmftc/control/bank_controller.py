@@ -33,60 +33,78 @@ import numpy as np
 
 from mmftc.control.bank import QP_METHODS, BankConfig, ControllerBank
 from mmftc.control.base import CONTROL_ERRORS, Command, Observation, StatefulController, Status, safe_hold
-from mmftc.control.disturbance import DisturbanceConfig, DisturbanceState
+from mmftc.control.disturbance import DisturbanceState
 from mmftc.control.envelope import BETA_LIM_MAX_DEG
-from mmftc.control.lqr_mpc import MPCConfig, applied_commands, in_flight_commands
-from mmftc.control.observer import ObserverConfig, ObserverState
+from mmftc.control.lqr_mpc import applied_commands, in_flight_commands
+from mmftc.control.observer import ObserverState
 from mmftc.control.registry import Param
 from mmftc.control.supervisor import SupervisorConfig, held_excess, held_prediction, supervise
 from mmftc.faults import MODES, NORMAL_MODE, FaultEstimate
 from mmftc.params import ACTUATORS, MAX_DELAY_STEPS, STATE_NAMES, Vehicle
 
-_MPC, _OBS, _BANK, _DIST = MPCConfig(), ObserverConfig(), BankConfig(), DisturbanceConfig()
-_ENV = _MPC.envelope
+_BANK = BankConfig()
 PREVIEWS = ("hold", "yaw", "extrapolate")
 
+
+def _default(path: str):
+    """The default of the BankConfig field at the dotted ``path`` (e.g. ``mpc.envelope.beta_lim_deg``)."""
+    v = _BANK
+    for part in path.split("."):
+        v = getattr(v, part)
+    return v
+
+
+def _setting(name: str, path: str, help: str, *args, **kw) -> Param:
+    """The parameter ``name`` that sets the BankConfig field at ``path``, its default that field's:
+    each bank setting is spelled here once (:func:`bank_config` applies it by ``BANK_FIELDS``)."""
+    BANK_FIELDS[name] = path
+    return Param(name, _default(path), help, *args, **kw)
+
+
+BANK_FIELDS: dict[str, str] = {}
+"""The BankConfig field (dotted path) each bank parameter sets."""
+
 BANK_PARAMS: tuple[Param, ...] = (
-    Param("horizon", _MPC.horizon, "prediction horizon rho = xi, samples", int, 1, 100),
-    Param("Q", float(_MPC.Q), "state tracking weight (scaled states, times I8)", float, 0.0),
-    Param("R", float(_MPC.R), "output tracking weight (scaled outputs, times I8)", float, 0.0),
-    Param("F", float(_MPC.F), "input weight (scaled inputs, times I6)", float, 0.0, lo_open=True),
-    Param("stuck_steer_yaw", _MPC.stuck_steer_yaw, "factor on the yaw-rate tracking weight of a design in which a "
+    _setting("horizon", "mpc.horizon", "prediction horizon rho = xi, samples", int, 1, 100),
+    _setting("Q", "mpc.Q", "state tracking weight (scaled states, times I8)", float, 0.0),
+    _setting("R", "mpc.R", "output tracking weight (scaled outputs, times I8)", float, 0.0),
+    _setting("F", "mpc.F", "input weight (scaled inputs, times I6)", float, 0.0, lo_open=True),
+    _setting("stuck_steer_yaw", "mpc.stuck_steer_yaw", "factor on the yaw-rate tracking weight of a design in which a "
           "steer is lost (effectiveness below 0.1: stuck or dead); 1: the paper's weights everywhere", float, 1.0, 1e6),
-    Param("soft_constraints", _MPC.soft_constraints, "soft limits on the predicted states (the envelope's; off: none)",
+    _setting("soft_constraints", "mpc.soft_constraints", "soft limits on the predicted states (the envelope's; off: none)",
           bool),
-    Param("envelope", _ENV.enabled, "keep the stable handling envelope in every LQR-MPC: |beta|, |gamma| <= mu g / v, "
+    _setting("envelope", "mpc.envelope.enabled", "keep the stable handling envelope in every LQR-MPC: |beta|, |gamma| <= mu g / v, "
           "the slips at the tyre's peak at mu (soft; false: the stable slip ranges only; docs/safety.md)", bool),
-    Param("beta_lim_deg", _ENV.beta_lim_deg, "envelope: |beta| limit, deg", float, 0.0, BETA_LIM_MAX_DEG, lo_open=True),
-    Param("yaw_rate_margin", _ENV.yaw_rate_margin, "envelope: |gamma| <= yaw_rate_margin * mu g / v", float, 0.0, 2.0,
+    _setting("beta_lim_deg", "mpc.envelope.beta_lim_deg", "envelope: |beta| limit, deg", float, 0.0, BETA_LIM_MAX_DEG, lo_open=True),
+    _setting("yaw_rate_margin", "mpc.envelope.yaw_rate_margin", "envelope: |gamma| <= yaw_rate_margin * mu g / v", float, 0.0, 2.0,
           lo_open=True),
-    Param("alpha_fraction", _ENV.alpha_fraction, "envelope: |alpha| <= this share of the peak slip angle at mu "
+    _setting("alpha_fraction", "mpc.envelope.alpha_fraction", "envelope: |alpha| <= this share of the peak slip angle at mu "
           "(at most the stable range)", float, 0.0, 1.0, lo_open=True),
-    Param("kappa_fraction", _ENV.kappa_fraction, "envelope: |kappa| <= this share of the peak slip ratio at mu",
+    _setting("kappa_fraction", "mpc.envelope.kappa_fraction", "envelope: |kappa| <= this share of the peak slip ratio at mu",
           float, 0.0, 1.0, lo_open=True),
-    Param("kappa_margin", _ENV.kappa_margin, "envelope: |kappa| <= this share of the stable slip ratio", float, 0.0,
+    _setting("kappa_margin", "mpc.envelope.kappa_margin", "envelope: |kappa| <= this share of the stable slip ratio", float, 0.0,
           1.0, lo_open=True),
-    Param("torque_friction", _ENV.torque_friction, "envelope: each wheel's delivered torque at most this share of "
+    _setting("torque_friction", "mpc.envelope.torque_friction", "envelope: each wheel's delivered torque at most this share of "
           "what its tyre passes on at the friction (the friction ellipse less the cornering force)", float, 0.0, 2.0,
           lo_open=True),
-    Param("slip_weight_mu_power", _MPC.slip_weight_mu_power, "tracking weights of beta and the slip angles times "
+    _setting("slip_weight_mu_power", "mpc.slip_weight_mu_power", "tracking weights of beta and the slip angles times "
           "min(1, mu)^p (0: the paper's on every road)", float, 0.0, 10.0),
-    Param("slack_quadratic", _MPC.slack_quadratic, "quadratic weight of the soft-limit slack", float, 0.0, lo_open=True),
-    Param("slack_linear", _MPC.slack_linear, "linear weight of the soft-limit slack", float, 0.0, lo_open=True),
-    Param("speed_step", _MPC.speed_step, "speed grid of the Riccati schedule, m/s", float, 0.0, 10.0, lo_open=True),
-    Param("observer_horizon", _OBS.horizon, "samples in the stuck-fault observer's window", int, 1, 50),
-    Param("observer_filter_gain", _OBS.filter_gain, "first-order filter gain of the offset estimate", float, 0.0, 1.0,
+    _setting("slack_quadratic", "mpc.slack_quadratic", "quadratic weight of the soft-limit slack", float, 0.0, lo_open=True),
+    _setting("slack_linear", "mpc.slack_linear", "linear weight of the soft-limit slack", float, 0.0, lo_open=True),
+    _setting("speed_step", "mpc.speed_step", "speed grid of the Riccati schedule, m/s", float, 0.0, 10.0, lo_open=True),
+    _setting("observer_horizon", "observer.horizon", "samples in the stuck-fault observer's window", int, 1, 50),
+    _setting("observer_filter_gain", "observer.filter_gain", "first-order filter gain of the offset estimate", float, 0.0, 1.0,
           lo_open=True),
-    Param("observer_S", _OBS.S, "observer output weight (scaled)", float, 0.0, lo_open=True),
-    Param("loads_from_imu", _BANK.loads_from_imu, "linearise the tyres at the loads the measured accelerations imply",
+    _setting("observer_S", "observer.S", "observer output weight (scaled)", float, 0.0, lo_open=True),
+    _setting("loads_from_imu", "loads_from_imu", "linearise the tyres at the loads the measured accelerations imply",
           bool),
-    Param("stiffness", _BANK.stiffness, "tyre linearisation: secant F(x)/x or slope at the origin", str,
+    _setting("stiffness", "stiffness", "tyre linearisation: secant F(x)/x or slope at the origin", str,
           choices=("secant", "origin")),
-    Param("qp_method", _BANK.qp_method, "QP solve: condensed (dense, O(rho^3)), riccati (stage structure, O(rho)), "
+    _setting("qp_method", "qp_method", "QP solve: condensed (dense, O(rho^3)), riccati (stage structure, O(rho)), "
           "or auto (condensed at horizon 1, riccati beyond)", str, choices=QP_METHODS),
-    Param("offset_free", _DIST.enabled, "estimate a state disturbance and correct the prediction with it "
+    _setting("offset_free", "disturbance.enabled", "estimate a state disturbance and correct the prediction with it "
           "(offset-free tracking when the model is not the car)", bool),
-    Param("disturbance_gain", _DIST.gain, "gain of the disturbance observer, per sample", float, 0.0, 1.0,
+    _setting("disturbance_gain", "disturbance.gain", "gain of the disturbance observer, per sample", float, 0.0, 1.0,
           lo_open=True),
     Param("delay_steps", 0, "actuation delay the LQR-MPCs compensate, control periods: the commands in flight "
           "are part of the prediction (built for a scenario: its [actuators] delay_steps unless given)", int,
@@ -101,30 +119,29 @@ BANK_PARAMS: tuple[Param, ...] = (
 )
 
 
-def bank_config(horizon=_MPC.horizon, Q=_MPC.Q, R=_MPC.R, F=_MPC.F, stuck_steer_yaw=_MPC.stuck_steer_yaw,
-                soft_constraints=_MPC.soft_constraints,
-                slack_quadratic=_MPC.slack_quadratic, slack_linear=_MPC.slack_linear, speed_step=_MPC.speed_step,
-                observer_horizon=_OBS.horizon, observer_filter_gain=_OBS.filter_gain, observer_S=_OBS.S,
-                loads_from_imu=_BANK.loads_from_imu, stiffness=_BANK.stiffness, qp_method=_BANK.qp_method,
-                offset_free=_DIST.enabled, disturbance_gain=_DIST.gain,
-                envelope=_ENV.enabled, beta_lim_deg=_ENV.beta_lim_deg, yaw_rate_margin=_ENV.yaw_rate_margin,
-                alpha_fraction=_ENV.alpha_fraction, kappa_fraction=_ENV.kappa_fraction,
-                kappa_margin=_ENV.kappa_margin, torque_friction=_ENV.torque_friction,
-                slip_weight_mu_power=_MPC.slip_weight_mu_power, delay_steps=0, steer_delay_steps=-1,
-                motor_delay_steps=-1) -> BankConfig:
-    """The :class:`BankConfig` of the bank parameters (:data:`BANK_PARAMS`)."""
-    s_d = delay_steps if steer_delay_steps < 0 else steer_delay_steps
-    m_d = delay_steps if motor_delay_steps < 0 else motor_delay_steps
-    env = replace(_ENV, enabled=envelope, beta_lim_deg=beta_lim_deg, yaw_rate_margin=yaw_rate_margin,
-                  alpha_fraction=alpha_fraction, kappa_fraction=kappa_fraction, kappa_margin=kappa_margin,
-                  torque_friction=torque_friction)
-    mpc = replace(_MPC, horizon=horizon, Q=Q, R=R, F=F, stuck_steer_yaw=stuck_steer_yaw, soft_constraints=soft_constraints,
-                  slack_quadratic=slack_quadratic, slack_linear=slack_linear, speed_step=speed_step, envelope=env,
-                  slip_weight_mu_power=slip_weight_mu_power, delay_steps=(int(s_d),) * 2 + (int(m_d),) * 4)
-    obs = replace(_OBS, horizon=observer_horizon, filter_gain=observer_filter_gain, S=observer_S)
-    dist = replace(_DIST, enabled=offset_free, gain=disturbance_gain)
-    return replace(_BANK, mpc=mpc, observer=obs, loads_from_imu=loads_from_imu, stiffness=stiffness,
-                   qp_method=qp_method, disturbance=dist)
+def _set(obj, path: str, value):
+    """``obj`` (a frozen dataclass) with the field at the dotted ``path`` set to ``value``."""
+    head, _, rest = path.partition(".")
+    return replace(obj, **{head: _set(getattr(obj, head), rest, value) if rest else value})
+
+
+def bank_config(**params) -> BankConfig:
+    """The :class:`BankConfig` of the bank parameters (:data:`BANK_PARAMS`; any not given: its
+    default).  ``delay_steps`` and the per-group ``steer_delay_steps`` / ``motor_delay_steps`` (-1:
+    ``delay_steps``) make ``MPCConfig.delay_steps``."""
+    cfg = _BANK
+    for name, value in params.items():
+        if name in BANK_FIELDS:
+            cfg = _set(cfg, BANK_FIELDS[name], value)
+        elif name not in _DELAY_NAMES:
+            raise TypeError(f"bank_config got an unknown parameter {name!r}")
+    d = int(params.get("delay_steps", 0))
+    s_d, m_d = (int(params.get(f"{g}_delay_steps", -1)) for g in ("steer", "motor"))
+    s_d, m_d = (d if x < 0 else x for x in (s_d, m_d))
+    return _set(cfg, "mpc.delay_steps", (s_d,) * 2 + (m_d,) * 4)
+
+
+_DELAY_NAMES = frozenset({"delay_steps", "steer_delay_steps", "motor_delay_steps"})
 
 
 _BANK_NAMES = frozenset(p.name for p in BANK_PARAMS) - {"preview"}

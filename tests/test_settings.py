@@ -1,0 +1,57 @@
+"""Each bank setting is spelled once: its parameter names the BankConfig field it sets, and its
+default is that field's (``control/bank_controller.py``'s ``BANK_FIELDS``)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from mmftc.control.bank import BankConfig
+from mmftc.control.bank_controller import BANK_FIELDS, BANK_PARAMS, bank_config
+
+
+def _flat(obj, prefix=""):
+    out = {}
+    for f in dataclasses.fields(obj):
+        v = getattr(obj, f.name)
+        if dataclasses.is_dataclass(v):
+            out.update(_flat(v, f"{prefix}{f.name}."))
+        else:
+            out[f"{prefix}{f.name}"] = v
+    return out
+
+
+def _other(p):
+    if p.kind is bool:
+        return not p.default
+    if p.choices:
+        return next(c for c in p.choices if c != p.default)
+    if p.kind is int:
+        return p.default + 1 if p.hi is None or p.default + 1 <= p.hi else p.default - 1
+    hi = p.hi if p.hi is not None else p.default * 2 + 1
+    return (p.default + hi) / 2 if p.default != hi else p.default / 2
+
+
+def test_the_defaults_are_the_config_defaults():
+    assert bank_config() == BankConfig()
+    flat = _flat(BankConfig())
+    for p in BANK_PARAMS:
+        if p.name in BANK_FIELDS:
+            assert flat[BANK_FIELDS[p.name]] == p.default, p.name
+
+
+@pytest.mark.parametrize("p", [p for p in BANK_PARAMS if p.name in BANK_FIELDS], ids=lambda p: p.name)
+def test_each_parameter_sets_its_field_and_nothing_else(p):
+    value = _other(p)
+    base, got = _flat(BankConfig()), _flat(bank_config(**{p.name: value}))
+    changed = {k for k in base if base[k] != got[k]}
+    assert changed == {BANK_FIELDS[p.name]}
+    assert got[BANK_FIELDS[p.name]] == value
+
+
+def test_the_delays_make_one_tuple_and_unknown_names_are_refused():
+    assert bank_config(delay_steps=2).mpc.delay_steps == (2,) * 6
+    assert bank_config(delay_steps=1, motor_delay_steps=3).mpc.delay_steps == (1, 1, 3, 3, 3, 3)
+    with pytest.raises(TypeError, match="horizn"):
+        bank_config(horizn=3)
