@@ -55,3 +55,30 @@ def test_the_delays_make_one_tuple_and_unknown_names_are_refused():
     assert bank_config(delay_steps=1, motor_delay_steps=3).mpc.delay_steps == (1, 1, 3, 3, 3, 3)
     with pytest.raises(TypeError, match="horizn"):
         bank_config(horizn=3)
+
+
+def test_each_recognizer_setting_reaches_its_recognizer():
+    """Every recognizer parameter of mmftcs sets the config field it names, in each recognizer
+    it belongs to, and its default is that field's default (or the recognizer's own)."""
+    from mmftc.control.mmftcs import _OWN_DEFAULTS, _SETTINGS, _Recognising, _recognizer
+    from mmftc.params import vehicle_preset
+
+    def find(r, attr):
+        cfg = getattr(r, "config", None)
+        feats = getattr(getattr(r, "features", None), "config", None)
+        for obj in (cfg, getattr(cfg, "estimator", None), feats, r):
+            if obj is not None and hasattr(obj, attr):
+                return getattr(obj, attr)
+        raise AssertionError(f"{type(r).__name__} has no setting {attr!r}")
+
+    veh = vehicle_preset()
+    by_name = {p.name: p for p in _Recognising.PARAMS}
+    for rec, names in _SETTINGS.items():
+        base = _recognizer(rec, {}, veh)
+        for name, attr in names.items():
+            p = by_name[name]
+            default = _OWN_DEFAULTS.get(rec, {}).get(name, p.default)
+            assert find(base, attr) == default, (rec, name)
+            value = _other(p)
+            got = _recognizer(rec, {name: value}, veh)
+            assert find(got, attr) == value, (rec, name)

@@ -38,72 +38,92 @@ from mmftc.recognizer.recognizer import MAGNITUDES, WEIGHTINGS
 from mmftc.recognizer.residual import EstimatingConfig, ResidualConfig
 
 _RES, _EST, _ESTG, _FZ = ResidualConfig(), EstimatorConfig(), EstimatingConfig(), ResidualFeatureConfig()
+_SETTINGS: dict[str, dict[str, str]] = {"residual": {}, "estimating": {}, "fuzzy": {}}
+_RE, _E, _F = ("residual", "estimating"), ("estimating",), ("fuzzy",)
+"""Per recognizer: each of its parameters and the field of its config it sets (filled by
+:func:`_setting`, where each recognizer setting is spelled once)."""
+
+
+def _setting(name: str, attr: str, recognizers: tuple[str, ...], default, help: str, *args, **kw) -> Param:
+    """The parameter ``name`` that sets the field ``attr`` of the given recognizers' settings;
+    ``default``: its value, or a config whose ``attr`` is the default."""
+    for r in recognizers:
+        _SETTINGS[r][name] = attr
+    if hasattr(default, "__dataclass_fields__"):
+        default = getattr(default, attr)
+    return Param(name, default, help, *args, **kw)
+
+
 RESIDUAL_PARAMS: tuple[Param, ...] = (
-    Param("residual_steer_scale", _RES.steer_scale, "residual recognizer: one standard deviation of a steer residual, rad",
-          float, 0.0, lo_open=True),
-    Param("residual_torque_scale", _RES.torque_scale, "residual recognizer: the same for a motor, N·m", float, 0.0,
-          lo_open=True),
-    Param("residual_smoothing", _RES.smoothing, "residual recognizer: weight of the newest sample in the misfits",
-          float, 0.0, 1.0, lo_open=True),
-    Param("fault_prior", _RES.fault_prior, "residual recognizer: prior of a typical faulty hypothesis against normal",
-          float, 0.0, 1.0, lo_open=True),
+    _setting("residual_steer_scale", "steer_scale", _RE, _RES,
+             "residual recognizer: one standard deviation of a steer residual, rad",
+             float, 0.0, lo_open=True),
+    _setting("residual_torque_scale", "torque_scale", _RE, _RES,
+             "residual recognizer: the same for a motor, N·m", float, 0.0,
+             lo_open=True),
+    _setting("residual_smoothing", "smoothing", _RE, _RES,
+             "residual recognizer: weight of the newest sample in the misfits",
+             float, 0.0, 1.0, lo_open=True),
+    _setting("fault_prior", "fault_prior", _RE, _RES,
+             "residual recognizer: prior of a typical faulty hypothesis against normal",
+             float, 0.0, 1.0, lo_open=True),
 )
 ESTIMATE_PARAMS: tuple[Param, ...] = (
-    Param("estimate_distinct", _EST.distinct, "fault estimate: D0, how distinct from normal a hypothesis must be",
-          float, 0.0, lo_open=True),
-    Param("estimate_prior", _EST.prior, "fault estimate: prior of a fitted faulty hypothesis against normal",
-          float, 0.0, 1.0, lo_open=True),
-    Param("estimate_stuck_prior", _EST.stuck_prior, "fault estimate: prior of 'stuck at a value'",
-          float, 0.0, 1.0, lo_open=True),
-    Param("estimate_window", _EST.window, "fault estimate: samples the fits look back over", int, 2, 100),
-    Param("estimate_evidence", _EST.evidence, "fault estimate: samples' worth of evidence a window's misfits count as",
-          float, 0.0, 100.0, lo_open=True),
-    Param("estimate_change", _EST.change, "fault estimate: squared scaled residual no hypothesis explains that "
-          "restarts an actuator's window (0: never)", float, 0.0, 1e6),
-    Param("estimate_memory", _EST.memory, "fault estimate: most information the slope memory lends a window whose "
-          "command did not move (0: no memory)", float, 0.0, 1e6),
-    Param("estimate_quality_power", _ESTG.quality_power,
-          "fault estimate: power of the fit quality on a fitted variant's degree (0: quality ignored)", float, 0.0, 100.0),
-    Param("estimate_held_min", _ESTG.held_min,
-          "fault estimate: evidence above which a stuck actuator is designed as stuck (sigma = 0); above 1: never",
-          float, 0.0, 2.0),
+    _setting("estimate_distinct", "distinct", _E, _EST,
+             "fault estimate: D0, how distinct from normal a hypothesis must be",
+             float, 0.0, lo_open=True),
+    _setting("estimate_prior", "prior", _E, _EST, "fault estimate: prior of a fitted faulty hypothesis against normal",
+             float, 0.0, 1.0, lo_open=True),
+    _setting("estimate_stuck_prior", "stuck_prior", _E, _EST, "fault estimate: prior of 'stuck at a value'",
+             float, 0.0, 1.0, lo_open=True),
+    _setting("estimate_window", "window", _E, _EST, "fault estimate: samples the fits look back over", int, 2, 100),
+    _setting("estimate_evidence", "evidence", _E, _EST,
+             "fault estimate: samples' worth of evidence a window's misfits count as",
+             float, 0.0, 100.0, lo_open=True),
+    _setting("estimate_change", "change", _E, _EST,
+             "fault estimate: squared scaled residual no hypothesis explains that "
+             "restarts an actuator's window (0: never)", float, 0.0, 1e6),
+    _setting("estimate_memory", "memory", _E, _EST,
+             "fault estimate: most information the slope memory lends a window whose "
+             "command did not move (0: no memory)", float, 0.0, 1e6),
+    _setting("estimate_quality_power", "quality_power", _E, _ESTG,
+             "fault estimate: power of the fit quality on a fitted variant's degree (0: quality ignored)",
+             float, 0.0, 100.0),
+    _setting("estimate_held_min", "held_min", _E, _ESTG,
+             "fault estimate: evidence above which a stuck actuator is designed as stuck (sigma = 0); above 1: never",
+             float, 0.0, 2.0),
 )
 FUZZY_PARAMS: tuple[Param, ...] = (
-    Param("fuzzy_weighting", "floor", "fuzzy recognizer: theta -> lambda (eq10: theta / sum theta; floor: theta of "
-          "'VS alone' weighs 0; threshold; power)", str, choices=WEIGHTINGS),
-    Param("fuzzy_threshold", 0.5, "fuzzy recognizer, weighting threshold: thetas below it weigh 0", float, 0.0, 1.0),
-    Param("fuzzy_power", 4.0, "fuzzy recognizer, weighting power: lambda ~ theta ** power", float, 0.0, 100.0,
-          lo_open=True),
-    Param("fuzzy_magnitudes", "residual", "fuzzy recognizer: the stuck modes' offsets, the features' smoothed "
-          "residual or the observer's filtered estimate", str, choices=MAGNITUDES),
-    Param("fuzzy_steer_scale", _FZ.steer_scale, "fuzzy recognizer: least standard deviation of a steer residual, rad",
-          float, 0.0, lo_open=True),
-    Param("fuzzy_torque_scale", _FZ.torque_scale, "fuzzy recognizer: the same for a motor, N·m", float, 0.0,
-          lo_open=True),
-    Param("fuzzy_smoothing", _FZ.smoothing, "fuzzy recognizer: weight of the newest sample in the misfits",
-          float, 0.0, 1.0, lo_open=True),
-    Param("fuzzy_fault_prior", _FZ.fault_prior, "fuzzy recognizer: prior of a faulty reading against normal",
-          float, 0.0, 1.0, lo_open=True),
-    Param("fuzzy_distinct", _FZ.distinct, "fuzzy recognizer: D0 of the excitation gate on loss of effectiveness",
-          float, 0.0, lo_open=True),
-    Param("fuzzy_change", _FZ.change, "fuzzy recognizer: misfit per actuator (scaled squared) that restarts the "
-          "misfits' memory", float, 0.0, lo_open=True),
-    Param("fuzzy_noise_gain", _FZ.noise_gain, "fuzzy recognizer: weight of the newest sample in the noise estimate "
-          "(0: fixed scales)", float, 0.0, 0.99),
+    _setting("fuzzy_weighting", "weighting", _F, "floor",
+             "fuzzy recognizer: theta -> lambda (eq10: theta / sum theta; floor: theta of "
+             "'VS alone' weighs 0; threshold; power)", str, choices=WEIGHTINGS),
+    _setting("fuzzy_threshold", "threshold", _F, 0.5,
+             "fuzzy recognizer, weighting threshold: thetas below it weigh 0", float, 0.0, 1.0),
+    _setting("fuzzy_power", "power", _F, 4.0,
+             "fuzzy recognizer, weighting power: lambda ~ theta ** power", float, 0.0, 100.0,
+             lo_open=True),
+    _setting("fuzzy_magnitudes", "magnitudes", _F, "residual",
+             "fuzzy recognizer: the stuck modes' offsets, the features' smoothed "
+             "residual or the observer's filtered estimate", str, choices=MAGNITUDES),
+    _setting("fuzzy_steer_scale", "steer_scale", _F, _FZ,
+             "fuzzy recognizer: least standard deviation of a steer residual, rad",
+             float, 0.0, lo_open=True),
+    _setting("fuzzy_torque_scale", "torque_scale", _F, _FZ, "fuzzy recognizer: the same for a motor, N·m", float, 0.0,
+             lo_open=True),
+    _setting("fuzzy_smoothing", "smoothing", _F, _FZ, "fuzzy recognizer: weight of the newest sample in the misfits",
+             float, 0.0, 1.0, lo_open=True),
+    _setting("fuzzy_fault_prior", "fault_prior", _F, _FZ, "fuzzy recognizer: prior of a faulty reading against normal",
+             float, 0.0, 1.0, lo_open=True),
+    _setting("fuzzy_distinct", "distinct", _F, _FZ,
+             "fuzzy recognizer: D0 of the excitation gate on loss of effectiveness",
+             float, 0.0, lo_open=True),
+    _setting("fuzzy_change", "change", _F, _FZ,
+             "fuzzy recognizer: misfit per actuator (scaled squared) that restarts the "
+             "misfits' memory", float, 0.0, lo_open=True),
+    _setting("fuzzy_noise_gain", "noise_gain", _F, _FZ,
+             "fuzzy recognizer: weight of the newest sample in the noise estimate "
+             "(0: fixed scales)", float, 0.0, 0.99),
 )
-_SETTINGS = {
-    "residual": {"residual_steer_scale": "steer_scale", "residual_torque_scale": "torque_scale",
-                 "residual_smoothing": "smoothing", "fault_prior": "fault_prior"},
-    "estimating": {"residual_steer_scale": "steer_scale", "residual_torque_scale": "torque_scale",
-                   "residual_smoothing": "smoothing", "fault_prior": "fault_prior",
-                   "estimate_distinct": "distinct", "estimate_prior": "prior", "estimate_stuck_prior": "stuck_prior",
-                   "estimate_window": "window", "estimate_memory": "memory", "estimate_change": "change", "estimate_evidence": "evidence", "estimate_quality_power": "quality_power",
-                   "estimate_held_min": "held_min"},
-    "fuzzy": {"fuzzy_weighting": "weighting", "fuzzy_magnitudes": "magnitudes", "fuzzy_threshold": "threshold", "fuzzy_power": "power",
-              "fuzzy_steer_scale": "steer_scale", "fuzzy_torque_scale": "torque_scale",
-              "fuzzy_smoothing": "smoothing", "fuzzy_fault_prior": "fault_prior", "fuzzy_distinct": "distinct", "fuzzy_change": "change",
-              "fuzzy_noise_gain": "noise_gain"},
-}
 _ALL_SETTINGS = {k for m in _SETTINGS.values() for k in m}
 WEIGHT_FILTER = 0.6
 """The blend weights' filter gain a of an MMFTCS (the typical and fuzzy recognizers')."""
