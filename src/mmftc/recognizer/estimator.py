@@ -307,3 +307,53 @@ class FaultEstimator:
         delta[stk] = f.held[stk]
         return FaultEstimate(kind=tuple(int(k) for k in kind), sigma=tuple(sigma), delta=tuple(delta),
                              stuck=tuple(bool(s) for s in stk), confidence=tuple(conf))
+
+
+class SlopeMemory(NamedTuple):
+    """The estimator's slope memory per actuator (``FaultEstimator``'s ``slope`` and ``info``)."""
+
+    slope: np.ndarray
+    """(6) the remembered slope of residual on command."""
+    info: np.ndarray
+    """(6) the information it carries."""
+
+
+class EstimateDesign(NamedTuple):
+    """The recognizer's settings ``fastestimate.recognize`` reads (fixed when it is built)."""
+
+    weights: np.ndarray
+    """(W) the window's sample weights."""
+    scales: np.ndarray
+    """(6) the residual scales."""
+    smoothing: float
+    distinct: float
+    memory: float
+    evidence: float
+    change: float
+    prior: float
+    stuck_prior: float
+    fault_prior: float
+    quality_power: float
+    held_min: float
+    typ_sigma: np.ndarray
+    """(2) the typical LoE sigma of the steer and motor groups."""
+    typ_delta: np.ndarray
+    """(2) their typical stuck offsets, SI."""
+    mode_hyp: np.ndarray
+    """(8, 2) each mode's steer and motor hypothesis (0 normal, 1 LoE, 2 stuck; -1: the larger of
+    normal and LoE, mode 5's motors)."""
+    active: np.ndarray
+    """(6) which actuators the car has (a group's hypotheses are over those; an absent one keeps
+    sigma 1, no offset)."""
+
+
+class EstimateOut(NamedTuple):
+    """``fastestimate.recognize``'s outputs."""
+
+    theta: np.ndarray
+    sigma: np.ndarray
+    delta: np.ndarray
+    kind: np.ndarray
+    est_sigma: np.ndarray
+    est_delta: np.ndarray
+    confidence: np.ndarray

@@ -24,16 +24,18 @@ def _g(d, d0):
 
 
 @njit(cache=True)
-def recognize(window, slope_in, info_in, slope_out, info_out, wts, scales, b, d0, mem, ev, chg, p_fit, p_held, p_typ, qpow, held_min, typ_sigma, typ_delta, dhat, u_now,
-              mode_hyp, theta, sig_out, dl_out, kind_out, est_sig, est_dl, conf_out, active):
-    """Fill theta (8), the per-mode magnitudes sig_out, dl_out (8, 6) and the estimate (kind,
-    sigma, Delta, confidence per actuator) from the window (W, 3, 6) of [present, u/s, r/s],
-    and the slope memory after it (slope_out, info_out) from the one before (slope_in, info_in).
-
-    typ_sigma, typ_delta (2,): the typical LoE sigma and stuck offset (SI) of the steer and motor
-    groups; mode_hyp (8, 2): each mode's steer and motor hypothesis (0 normal, 1 LoE, 2 stuck;
-    -1: the larger of normal and LoE, mode 5's motors); active (6): which actuators the car has (a
-    group's hypotheses are over those; an absent one keeps sigma 1, no offset)."""
+def recognize(window, memory_in, memory_out, design, dhat, u_now, out):
+    """Fill ``out`` (an ``estimator.EstimateOut``: theta (8), the per-mode magnitudes sig_out, dl_out
+    (8, 6) and the estimate, kind, sigma, Delta and confidence per actuator) from the window
+    (W, 3, 6) of [present, u/s, r/s], and the slope memory after it (``memory_out``, an
+    ``estimator.SlopeMemory``) from the one before (``memory_in``); ``design`` an
+    ``estimator.EstimateDesign`` (the recognizer's fixed settings); ``dhat`` (6) the observer's
+    offsets, ``u_now`` (6) the command."""
+    slope_in, info_in = memory_in
+    slope_out, info_out = memory_out
+    (wts, scales, b, d0, mem, ev, chg, p_fit, p_held, p_typ, qpow, held_min, typ_sigma, typ_delta, mode_hyp,
+     active) = design
+    theta, sig_out, dl_out, kind_out, est_sig, est_dl, conf_out = out
     W = window.shape[0]
     E = np.empty((4, 6))
     D = np.empty((4, 6))

@@ -34,7 +34,8 @@ import numpy as np
 
 from mmftc._jit import use_compiled
 from mmftc.faults import MODES, FaultEstimate, MOTOR_LOE_SIGMA, MOTOR_STUCK_DELTA, STEER_LOE_SIGMA, STEER_STUCK_DELTA
-from mmftc.recognizer.estimator import LOE, NORMAL, OFFSET, STUCK, EstimatorConfig, EstimatorState, FaultEstimator
+from mmftc.recognizer.estimator import (LOE, NORMAL, OFFSET, STUCK, EstimateDesign, EstimateOut, EstimatorConfig,
+                                        EstimatorState, FaultEstimator, SlopeMemory)
 from mmftc.recognizer.recognizer import Recognition, Residual, normalise, uniform_weights
 
 # hypothesis index per group: 0 normal, 1 loss of effectiveness, 2 stuck
@@ -228,14 +229,13 @@ class EstimatingRecognizer:
         self.compiled = use_compiled(compiled)
         """The compiled kernel (``fastestimate.py``) or this numpy reference (the same numbers)."""
         ec = self.estimator.config
-        self._k = (self.estimator.weights, self.estimator.scale, float(ec.smoothing), float(ec.distinct), float(ec.memory), float(ec.evidence),
-                   float(ec.change),
-                   float(ec.prior),
-                   float(ec.stuck_prior), float(self.config.fault_prior), float(self.config.quality_power),
-                   float(self.config.held_min),
-                   np.array([t[0] for t in _TYPICAL]), np.array([t[1] for t in _TYPICAL]))
-        self._hyp = np.array([[h[0], -1 if h[1] is None else h[1]] for h in (_MODE_HYP[t] for t in MODES)],
-                             dtype=np.int64)
+        hyp = np.array([[h[0], -1 if h[1] is None else h[1]] for h in (_MODE_HYP[t] for t in MODES)], dtype=np.int64)
+        self.design = EstimateDesign(
+            self.estimator.weights, self.estimator.scale, float(ec.smoothing), float(ec.distinct), float(ec.memory),
+            float(ec.evidence), float(ec.change), float(ec.prior), float(ec.stuck_prior),
+            float(self.config.fault_prior), float(self.config.quality_power), float(self.config.held_min),
+            np.array([t[0] for t in _TYPICAL]), np.array([t[1] for t in _TYPICAL]), hyp, self._active)
+        """The settings the compiled kernel reads (``fastestimate.EstimateDesign``)."""
 
     def noise_factors(self, offset_std) -> tuple[float, float]:
         """:func:`noise_factors` with the estimator's scales."""
@@ -357,9 +357,9 @@ class EstimatingRecognizer:
         delta = np.empty((len(MODES), 6))
         kind = np.empty(6, dtype=np.int64)
         est_s, est_d, conf = np.empty(6), np.empty(6), np.empty(6)
-        fastestimate.recognize(window, state.slope, state.info, slope, info, *self._k, np.asarray(dhat, dtype=float),
-                               np.asarray(residual.u_cmd, dtype=float), self._hyp, theta, sigma, delta, kind,
-                               est_s, est_d, conf, self._active)
+        fastestimate.recognize(window, SlopeMemory(state.slope, state.info), SlopeMemory(slope, info), self.design,
+                               np.asarray(dhat, dtype=float), np.asarray(residual.u_cmd, dtype=float),
+                               EstimateOut(theta, sigma, delta, kind, est_s, est_d, conf))
         kinds = tuple(kind.tolist())
         est = FaultEstimate(kind=kinds, sigma=tuple(est_s.tolist()), delta=tuple(est_d.tolist()),
                             stuck=tuple(k == STUCK for k in kinds), confidence=tuple(conf.tolist()))
