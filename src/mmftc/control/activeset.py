@@ -269,11 +269,13 @@ def _chol_from(Mm, Lm, k, start):
     return True
 
 @njit(cache=True)
-def _polish(k, rho, soft, su, lims, slack_l, c2, ZU0, YO0, blo, bhi, rate, act, lam, free, lam_s, slot,
-            Lm, Vu, Vo, vs, U, S, YP, w, r):
+def _polish(k, rho, shared, lims, c2, ZU0, YO0, blo, bhi, rate, mem, w, r):
     """U, S, YP and the multipliers from scratch: the unconstrained optimum (every held slack at 0,
     a freed one at its own optimum -slack_linear / (2 slack_q)) plus H^-1 N lam, with
-    Mm lam = b - N'x_u solved by the kept factor Lm."""
+    Mm lam = b - N'x_u solved by the kept factor Lm (``mem``: the :class:`ActiveSetMemory`)."""
+    soft, su, slack_l = shared.soft, shared.u_scale, shared.slack_linear
+    U, S, YP, act, lam = mem.U, mem.S, mem.YP, mem.act, mem.lam
+    free, lam_s, slot, Lm, Vu, Vo, vs = mem.free, mem.lam_s, mem.slot, mem.Lm, mem.Vu, mem.Vo, mem.vs
     for j in range(rho):
         for a in range(6):
             U[j, a] = ZU0[j, a]
@@ -531,8 +533,7 @@ def active_set(mo, shared, lims, tol, max_iter, fac, opt, mem, w0, n0):
             # polish: the steps' round-off gathers in the iterate (it matters where the problem
             # is ill-conditioned, e.g. a dead actuator's sigma of 1e-6); recompute it from the
             # unconstrained optimum as the equality-constrained optimum on the final active set
-            _polish(k, rho, soft, su, lims, slack_l, c2, ZU[mo], YO[mo], blo, bhi, rate, act, lam, free, lam_s,
-                    slot, Lm, Vu, Vo, vs, U, S, YP, w, r)
+            _polish(k, rho, shared, lims, c2, ZU[mo], YO[mo], blo, bhi, rate, mem, w, r)
             polished = True
             continue
         polished = False
