@@ -24,7 +24,7 @@ def _venv_python() -> Path:
 
 def ensure_venv(extras: str = "test") -> Path:
     """Return the venv's python, creating the venv and installing the package (editable) if needed."""
-    if sys.version_info < (3, 11):
+    if sys.version_info < (3, 11):   # noqa: UP036 -- this runs under whichever python3 is on the machine
         sys.exit(f"mmftc needs Python 3.11 or newer; this is {sys.version.split()[0]}")
     py = _venv_python()
     want = hashlib.sha256((ROOT / "pyproject.toml").read_bytes() + extras.encode()).hexdigest()
@@ -42,9 +42,11 @@ def ensure_venv(extras: str = "test") -> Path:
     return py
 
 
-def run_in_venv(args: list[str], extras: str = "test") -> int:
+def run_in_venv(args: list[str], extras: str = "test", env: dict[str, str] | None = None) -> int:
+    """Run the venv's python with ``args`` in the project folder; ``env``: variables to set on top
+    of this process's environment."""
     py = ensure_venv(extras)
-    env = dict(os.environ)
+    env = {**os.environ, **(env or {})}
     env.setdefault("MPLBACKEND", "Agg")
     # one BLAS thread: these problems are small, and two cores are shared (DESIGN.md §6)
     env.setdefault("OPENBLAS_NUM_THREADS", "1")

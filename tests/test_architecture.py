@@ -24,8 +24,8 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("mmftc.control",),
     ("mmftc.sim",),
     ("mmftc.report",),
-    ("mmftc.studies", "mmftc.calibration", "mmftc.paper", "mmftc.campaign", "mmftc.bench", "mmftc.warmup", "mmftc.interop",
-     "mmftc.envs"),
+    ("mmftc.studies", "mmftc.calibration", "mmftc.paper", "mmftc.campaign", "mmftc.bench", "mmftc.warmup",
+     "mmftc.interop", "mmftc.envs"),
     ("mmftc.cli",),
     ("mmftc",),
 )

@@ -94,12 +94,13 @@ def test_smoke_campaign_local_processes_then_resume_runs_nothing(tmp_path, capsy
     assert (out / "results.csv").read_text().count("\n") == 19
     s = json.loads((out / "summary.json").read_text())
     assert set(s["controllers"]) == {"mmftcs", "mpc", "passive"}
-    for c, st_ in s["controllers"].items():
+    for st_ in s["controllers"].values():
         assert st_["runs"] == 6 and st_["stable_share"] == 1.0
         y = st_["yaw_rate_error_max"]
         assert 0 < y["p50"] <= y["p90"] <= y["p99"] <= y["max"]
     # the fault-tolerant controllers beat no fault tolerance on the median
-    assert s["controllers"]["mmftcs"]["yaw_rate_error_max"]["p50"] < s["controllers"]["passive"]["yaw_rate_error_max"]["p50"]
+    ctl = s["controllers"]
+    assert ctl["mmftcs"]["yaw_rate_error_max"]["p50"] < ctl["passive"]["yaw_rate_error_max"]["p50"]
     assert (out / "figures" / "yaw_rate_error.png").stat().st_size > 5000
     capsys.readouterr()
     assert main(["campaign", str(SMOKE), "--out", str(out), "-q"]) == 0
@@ -287,7 +288,8 @@ def test_out_folder_of_another_campaign_is_refused(tmp_path, capsys):
 
 BAD = [
     ("extra = 1\n" + TINY, "extra: is not a known field"),
-    (TINY.replace('controllers = ["mpc", "passive"]', 'controllers = ["mpcc"]'), "controllers[0] = 'mpcc' is not a controller"),
+    (TINY.replace('controllers = ["mpc", "passive"]', 'controllers = ["mpcc"]'),
+     "controllers[0] = 'mpcc' is not a controller"),
     (TINY.replace('controllers = ["mpc", "passive"]', 'controllers = []'), "controllers"),
     (TINY.replace('kind = "loss_of_effectiveness"', 'kind = "mode"\nmode = [9]').replace(
         'actuators = ["T_fl"]\nmagnitude = [0.5]\n', ''), "mode 9 is not a typical mode"),
@@ -299,7 +301,8 @@ BAD = [
     (TINY.replace("onset = [0.5]", "onset = [-1.0]"), "onset -1.0 is not allowed"),
     (TINY.replace("speed = [15.0, 20.0]", "speed = [0.0]"), "speed 0.0 is not allowed: must be in (0, 80] m/s"),
     (TINY.replace("speed = [15.0, 20.0]", "mu = [3.0]"), "mu 3.0 is not allowed"),
-    (TINY.replace('kind = "loss_of_effectiveness"', 'kind = "offset"').replace("magnitude = [0.5]", 'magnitude = ["held"]'),
+    (TINY.replace('kind = "loss_of_effectiveness"', 'kind = "offset"')
+     .replace("magnitude = [0.5]", 'magnitude = ["held"]'),
      "magnitude 'held' is only for kind = 'stuck'"),
     (TINY.replace('kind = "loss_of_effectiveness"', 'kind = "stuck"').replace("magnitude = [0.5]\n", ""),
      "kind = 'stuck' needs magnitude"),
@@ -399,10 +402,12 @@ def test_controller_parameters_in_a_spec(tmp_path):
     assert all(r.controller_params == {"horizon": 3} for r in mpc)
     assert all(r.controller_params == {} for r in runs if r.controller == "passive")
     assert {r.run_id for r in mpc}.isdisjoint(r.run_id for r in plain)
-    assert {r.run_id for r in runs if r.controller == "passive"} == {r.run_id for r in plain if r.controller == "passive"}
+    assert ({r.run_id for r in runs if r.controller == "passive"}
+            == {r.run_id for r in plain if r.controller == "passive"})
     row = execute_run(mpc[0])
     assert row["status"] == "ok" and row["controller_params"] == '{"horizon": 3}'
-    for bad, msg in (("{ mpc = { horizon = 0 } }", "controller_params.mpc: controller 'mpc': horizon = 0 is not allowed"),
+    for bad, msg in (("{ mpc = { horizon = 0 } }",
+                      "controller_params.mpc: controller 'mpc': horizon = 0 is not allowed"),
                      ("{ mpc = { nope = 1 } }", "has no parameter 'nope'"),
                      ("{ oracle = { horizon = 3 } }", "'oracle' is not one of this campaign's controllers")):
         p = _spec(tmp_path, TINY.replace('controllers = ["mpc", "passive"]',

@@ -17,7 +17,7 @@ from mmftc.control.lqr_mpc import StepModel
 from mmftc.control.registry import make_controller
 from mmftc.control.scaling import Scaling
 from mmftc.errors import UserInputError
-from mmftc.faults import ActuatorFault, classify, resolve_actuators, typical_modes
+from mmftc.faults import classify, resolve_actuators, typical_modes
 from mmftc.params import G, PRESETS, TYRE_SETS, vehicle_preset
 from mmftc.recognizer.residual import EstimatingRecognizer, ResidualRecognizer
 from mmftc.recognizer.recognizer import Residual
@@ -58,7 +58,7 @@ def test_published_tyre_laws_are_kept(tyre):
     assert float(ky(pj.Fz0)) == pytest.approx(float(pj.cornering_stiffness(pj.Fz0)), rel=1e-12)
     fz = np.linspace(0.4, 1.6, 25) * pj.Fz0
     assert np.max(np.abs(ky(fz) / pj.cornering_stiffness(fz) - 1.0)) < 0.011
-    assert (t.lateral.C, t.lateral.D, t.lateral.E) == (pj.pCy1, pj.pDy1, pj.pEy1)
+    assert (pj.pCy1, pj.pDy1, pj.pEy1) == (t.lateral.C, t.lateral.D, t.lateral.E)
 
 
 def test_compact_understeer_gradient_by_hand():

@@ -89,3 +89,26 @@ def test_run_of_a_path_following_scenario_draws_the_track_and_prints_the_criteri
     m = json.loads((out / "metrics.json").read_text())
     assert m["criteria"]["dlc_passes"] is True and m["criteria"]["dlc_cone_violation_m"] == 0.0
     assert "dlc_passes True" in capsys.readouterr().out
+
+
+def test_residual_features_are_measured_with_the_oracle_only(tmp_path, capsys):
+    """The rule has one home (``recognizer.modeset.feature_controller``); the commands, the
+    calibration and the recognition study all say it."""
+    from mmftc.calibration import Calibration
+    from mmftc.recognizer.modeset import FEATURE_CONTROLLERS, feature_controller
+    from mmftc.recognizer.recognizer import ResidualFuzzyRecognizer
+    from mmftc.studies import recognition_study
+
+    assert FEATURE_CONTROLLERS == {"residual": "oracle", "tracking": "mpc"}
+    assert feature_controller("residual") == "oracle" and feature_controller("tracking") == "mpc"
+    assert feature_controller("tracking", "passive") == "passive"
+    for argv in (["modeset", "--out", str(tmp_path / "m.json"), "--controller", "mpc"],
+                 ["recognition", "--out", str(tmp_path / "r"), "--controller", "mpc"]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert "--controller = 'mpc' is not allowed with the residual features" in err and "'oracle'" in err
+    with pytest.raises(ValueError, match="Calibration.controller = 'mpc'"):
+        Calibration(controller="mpc")
+    assert Calibration().controller == "oracle" and Calibration(features="tracking").controller == "mpc"
+    with pytest.raises(ValueError, match="controller = 'mpc' is not allowed with the residual features"):
+        recognition_study(ResidualFuzzyRecognizer.from_modeset(), "mpc")

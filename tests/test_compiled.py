@@ -145,7 +145,8 @@ def test_magic_formula_kernels_equal_tyre_py(which):
     for x, fz, mu in zip(rng.normal(0, 0.15, 200), rng.uniform(-500, 9000, 200), rng.uniform(0.1, 1.2, 200)):
         x = 0.0 if abs(x) < 0.003 else x       # the secant's origin branch too
         assert K.mf_stiffness_factor(p, o, fz) == pytest.approx(float(tyre.stiffness_factor(mf, fz)), rel=1e-14)
-        assert K.mf_force(p, o, x, fz, mu) == pytest.approx(float(tyre.magic_formula(x, mf, fz, mu)), rel=1e-13, abs=1e-9)
+        assert K.mf_force(p, o, x, fz, mu) == pytest.approx(float(tyre.magic_formula(x, mf, fz, mu)),
+                                                            rel=1e-13, abs=1e-9)
         f, df = K.mf_force_slope(p, o, x, fz, mu)
         assert f == pytest.approx(float(tyre.magic_formula(x, mf, fz, mu)), rel=1e-13, abs=1e-9)
         assert df == pytest.approx(float(tyre.magic_formula_slope(x, mf, fz, mu)), rel=1e-13, abs=1e-9)

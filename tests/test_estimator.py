@@ -127,7 +127,7 @@ def test_a_command_near_zero_cannot_tell_loss_of_effectiveness_and_says_so():
     """An actuator asked for (almost) nothing delivers (almost) nothing either way."""
     est = FaultEstimator()
     sums = est.initial_state()
-    for k in range(40):
+    for _ in range(40):
         u = np.array([1e-5, 0, 0.5, 0, 0, 0])
         sums = est.update(sums, 0.5 * u - u, u)     # sigma = 0.5 on every actuator
     e = est.estimate(sums)

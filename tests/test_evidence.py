@@ -71,7 +71,6 @@ def test_the_offset_noise_std_is_what_the_observer_makes_of_the_noise():
     """StuckFaultObserver.offset_noise_std against a Monte Carlo of the observer's update itself:
     x(k-1) and x(k) with Gaussian noise, the raw offset it estimates."""
     from mmftc.control.lqr_mpc import step_model
-    from mmftc.params import vehicle_preset
     from mmftc.sim.build import controller_for
     sc = parse_scenario({**read_toml(shipped_dir() / "step-steer-20.toml"), "duration": 0.1})
     bank = controller_for("mmftcs", sc).bank

@@ -47,10 +47,12 @@ def _random_system(rng, n_in=2, n_out=2):
         if kind == "trimf":
             return tuple((f"T{i}", MF("trimf", (ci - h, ci, ci + h))) for i, ci in enumerate(c))
         return tuple((f"T{i}", MF("trapmf", (ci - h, ci - 0.2 * h, ci + 0.2 * h, ci + h))) for i, ci in enumerate(c))
-    ins = tuple(Variable(f"x{j}", (0.0, float(rng.uniform(1, 5))), partition(int(rng.integers(2, 5)), 0.0, 1.0, "trapmf"))
+    ins = tuple(Variable(f"x{j}", (0.0, float(rng.uniform(1, 5))),
+                         partition(int(rng.integers(2, 5)), 0.0, 1.0, "trapmf"))
                 for j in range(n_in))
     ins = tuple(Variable(v.name, v.range, partition(len(v.terms), *v.range, "trapmf")) for v in ins)
-    outs = tuple(Variable(f"y{o}", (-1.0, 1.0), partition(int(rng.integers(3, 7)), -1.0, 1.0, "trimf")) for o in range(n_out))
+    outs = tuple(Variable(f"y{o}", (-1.0, 1.0), partition(int(rng.integers(3, 7)), -1.0, 1.0, "trimf"))
+                 for o in range(n_out))
     rules = []
     for _ in range(int(rng.integers(3, 9))):
         ante = tuple(int(rng.integers(0, len(v.terms) + 1)) for v in ins)
@@ -197,7 +199,8 @@ def test_compiled_evaluation_equals_the_numpy_reference(seed, centroid):
     f = _random_system(rng, n_in=3, n_out=3)
     ins = list(f.inputs)
     lo, hi = ins[0].range
-    ins[0] = Variable(ins[0].name, ins[0].range, ins[0].terms + (("G", MF("gaussmf", (0.3 * (hi - lo), lo + 0.4 * (hi - lo)))),))
+    ins[0] = Variable(ins[0].name, ins[0].range,
+                      ins[0].terms + (("G", MF("gaussmf", (0.3 * (hi - lo), lo + 0.4 * (hi - lo)))),))
     rules = [Rule(tuple(-a if (a and rng.random() < 0.3) else a for a in r.antecedent), r.consequent,
                   float(rng.uniform(0.2, 1.0)), r.connection) for r in f.rules]
     rules.append(Rule((len(ins[0].terms),) + (0,) * (len(ins) - 1), (1,) * len(f.outputs), 1.0, 1))

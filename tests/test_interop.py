@@ -219,7 +219,7 @@ def _master(plant_fmu, ctrl_fmu, sc, parallel: bool, plant_first: bool = False, 
                      list(y[:8]) + [y[8], sc.target_speed(t), sc.driver_steer(t), float(mu4.mean()), y[9], y[10]])
         fault = sc.faults.schedule.fault_at(t, {})
 
-        def step_plant(cmd):
+        def step_plant(cmd, fault=fault, mu4=mu4, t=t):   # called within this iteration
             nonlocal u_act
             u_act = actuate(fault, cmd, u_act, veh.limits, Ts)
             plant.setReal([pv[n] for n in acts], u_act.tolist())

@@ -128,7 +128,8 @@ def test_hard_limits_hold_and_slack_is_used_when_needed():
         assert res.status == 0
         assert np.all(np.abs(res.u) <= np.asarray(veh.limits.u_max) * (1 + 1e-9))
         # steer rate from the steer in force
-        assert abs(res.u[0] * ctrl.sigma[0] + ctrl.offset(np.full(6, 0.01))[0] - 0.02) <= veh.limits.steer_front_rate * 0.05 + 1e-9
+        steer = res.u[0] * ctrl.sigma[0] + ctrl.offset(np.full(6, 0.01))[0]
+        assert abs(steer - 0.02) <= veh.limits.steer_front_rate * 0.05 + 1e-9
         assert res.slack > 0
 
 
@@ -172,7 +173,7 @@ def test_a_design_with_a_lost_steer_weighs_the_yaw_rate_more():
     cfg = MPCConfig()
     base = np.diag(cfg.Qy)
     np.testing.assert_array_equal(cfg.weights(np.ones(6)), base)
-    for n, m in TYPICAL_MODES.items():      # Table 2's modes keep the paper's weights
+    for m in TYPICAL_MODES.values():      # Table 2's modes keep the paper's weights
         np.testing.assert_array_equal(cfg.weights(np.array(m.fault().sigma)), base)
     for sig in ([0.0, 1, 1, 1, 1, 1], [1, 0.05, 1, 1, 1, 1], [0.0, 0.0, 0.3, 1, 1, 1]):
         w = cfg.weights(np.array(sig, dtype=float))

@@ -17,8 +17,9 @@ def _traj(true, rec, **extra):
     n = len(true)
     cols = {"t": np.arange(n) * 0.05, "k": np.arange(n), "true_mode": np.asarray(true, dtype=float),
             "ctrl_us": np.ones(n), "ctrl_status": np.zeros(n), "cmd_invalid": np.zeros(n)}
-    for c in ("gamma", "gamma_r", "alpha_f", "alpha_fr", "beta") + tuple(f"kappa_{w}" for w in ("fl", "fr", "rl", "rr")) \
-            + tuple(f"u_T_{w}" for w in ("fl", "fr", "rl", "rr")):
+    for c in (("gamma", "gamma_r", "alpha_f", "alpha_fr", "beta")
+              + tuple(f"kappa_{w}" for w in ("fl", "fr", "rl", "rr"))
+              + tuple(f"u_T_{w}" for w in ("fl", "fr", "rl", "rr"))):
         cols[c] = np.zeros(n)
     if rec is not None:
         for i, m in enumerate(MODES):

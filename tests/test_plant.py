@@ -125,7 +125,7 @@ def test_compiled_plant_is_the_numpy_reference(vehicle):
     assert fast._fast is not None and ref._fast is None
     rng = np.random.default_rng(3)
     a = b = fast.initial_state(18.0)
-    for k in range(40):
+    for _ in range(40):
         u = np.r_[rng.normal(0, 0.03), rng.normal(0, 0.01), rng.normal(0, 300, 4)]
         mu = rng.uniform(0.3, 1.2, 4)
         a, b = fast.step(a, u, mu, 0.05), ref.step(b, u, mu, 0.05)

@@ -172,11 +172,13 @@ def test_run_with_set_and_controllers_params(tmp_path, capsys):
     assert main(["run", "step-steer-20", "--controller", "mmftcs", "--set", "no_such_param=1",
                  "--out", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "no parameter 'no_such_param'; its parameters: weight_filter, weight_power, horizon" in err[0]
+    assert len(err) == 1
+    assert "no parameter 'no_such_param'; its parameters: weight_filter, weight_power, horizon" in err[0]
     assert not (tmp_path / "x").exists()
     assert main(["controllers", "--params", "mmftcs"]) == 0
     text = capsys.readouterr().out
-    assert re.search(r"weight_filter +default 0.8; a finite number > 0 and <= 1", text) and "fixed: recognizer = 'estimating'" in text
+    assert re.search(r"weight_filter +default 0.8; a finite number > 0 and <= 1", text)
+    assert "fixed: recognizer = 'estimating'" in text
     assert main(["controllers", "--params", "nope"]) == 2
 
 

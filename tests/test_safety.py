@@ -149,10 +149,12 @@ def test_supervisor_takes_the_nearest_safe_command_on_the_segment():
 def test_supervisor_keeps_the_less_violating_when_neither_is_safe():
     a, M, lims = _toy(a_val=2.0)              # the state is already beyond the limit
     # u_m brings it back more than u_n: u_m goes out, no intervention
-    d = supervise(np.r_[-0.8, np.zeros(5)], lambda: np.r_[-0.2, np.zeros(5)], a, M, lims, SupervisorConfig(tolerance=0.0))
+    d = supervise(np.r_[-0.8, np.zeros(5)], lambda: np.r_[-0.2, np.zeros(5)], a, M, lims,
+                  SupervisorConfig(tolerance=0.0))
     assert not d.active and d.u[0] == -0.8
     # u_m pushes further: the least violating point of the segment (here u_n itself), a fallback
-    d = supervise(np.r_[1.0, np.zeros(5)], lambda: np.r_[-0.5, np.zeros(5)], a, M, lims, SupervisorConfig(tolerance=0.0))
+    d = supervise(np.r_[1.0, np.zeros(5)], lambda: np.r_[-0.5, np.zeros(5)], a, M, lims,
+                  SupervisorConfig(tolerance=0.0))
     assert d.active and d.fallback and d.theta == 0.0 and d.u[0] == -0.5
 
 
@@ -374,7 +376,7 @@ def test_the_compiled_check_is_the_supervisors_first_excess():
         L = np.concatenate([np.tile(lims, 3), tl])
         expect = float(((np.abs(A + MM @ u) - L) / L).max())      # supervise's first excess
         assert held_excess(Phi, B, g, xi0, s_rear, sig, dl, 3, u, lims, tl) == pytest.approx(expect, abs=1e-12)
-        d = supervise(u, lambda: u, A, MM, L, SupervisorConfig(tolerance=1.0))
+        d = supervise(u, lambda u=u: u, A, MM, L, SupervisorConfig(tolerance=1.0))
         if expect <= 1.0:
             assert d.excess == pytest.approx(expect, abs=1e-12)
 

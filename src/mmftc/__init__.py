@@ -35,8 +35,8 @@ from mmftc.vehicle.protocol import PlantProtocol  # noqa: E402
 from mmftc.vehicle.reference import ReferenceConfig, reference  # noqa: E402
 
 __all__ = [
-    "__version__", "set_compiled", "use_compiled", "Command", "Controller", "Observation", "Status", "Param", "controller_names",
-    "controller_params", "make_controller",
+    "__version__", "set_compiled", "use_compiled", "Command", "Controller", "Observation", "Status", "Param",
+    "controller_names", "controller_params", "make_controller",
     "register_controller", "TYPICAL_MODES", "ActuatorFault", "FaultEvent", "FaultPlan",
     "FaultSchedule", "ModeSchedule", "loss_of_effectiveness", "offset", "stuck", "ActuatorLimits",
     "MagicFormula", "StabilityLimits", "TyreParams", "Vehicle", "VehicleParams", "surface",

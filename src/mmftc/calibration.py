@@ -59,8 +59,8 @@ from mmftc.control.registry import make_controller
 from mmftc.faults import MODES
 from mmftc.recognizer.features import ResidualFeatureConfig, ResidualFeatures
 from mmftc.recognizer.fuzzy import Variable
-from mmftc.recognizer.modeset import (FEATURE_SETS, FORMAT_VERSION, OUTPUT_LEVELS, levels, modeset_fis,
-                                      modeset_json, sig6, variable)
+from mmftc.recognizer.modeset import (FEATURE_CONTROLLERS, FEATURE_SETS, FORMAT_VERSION, OUTPUT_LEVELS,
+                                      feature_controller, levels, modeset_fis, modeset_json, sig6, variable)
 from mmftc.recognizer.recognizer import Recognition, uniform_weights
 from mmftc.sim.loop import simulate
 from mmftc.studies import feature_params, mode_hold_scenario, trajectory_features
@@ -70,8 +70,8 @@ DECAY = {"residual": 0.0, "tracking": 0.3}
 coordinates' levels ramp into each other over the whole gap between two readings (their intervals
 are nearly points), so their rules need not reach into the neighbouring levels: a rule says SB
 for the modes whose cell it is and VS for all others."""
-CONTROLLERS = {"residual": "oracle", "tracking": "mpc"}
-"""The calibration controller of each feature set."""
+CONTROLLERS = FEATURE_CONTROLLERS
+"""The calibration controller of each feature set (``recognizer.modeset.FEATURE_CONTROLLERS``)."""
 
 
 @dataclass(frozen=True)
@@ -97,15 +97,14 @@ class Calibration:
         if self.features not in FEATURE_SETS:
             raise ValueError(f"Calibration.features = {self.features!r} is not allowed: must be one of "
                              f"{', '.join(FEATURE_SETS)}")
-        if self.controller is None:
-            object.__setattr__(self, "controller", CONTROLLERS[self.features])
-        if self.features == "residual" and self.controller != "oracle":
-            raise ValueError(f"Calibration.controller = {self.controller!r} is not allowed for the residual "
-                             "features: must be 'oracle' (the residuals need its observer)")
-        if self.decay is None:
-            object.__setattr__(self, "decay", DECAY[self.features])
-        if not (0.0 <= self.decay < 1.0):
-            raise ValueError(f"Calibration.decay = {self.decay!r} is not allowed: must be in [0, 1)")
+        object.__setattr__(self, "controller",
+                           feature_controller(self.features, self.controller, "Calibration.controller"))
+        decay = self.decay
+        if decay is None:
+            decay = DECAY[self.features]
+            object.__setattr__(self, "decay", decay)
+        if not (0.0 <= decay < 1.0):
+            raise ValueError(f"Calibration.decay = {decay!r} is not allowed: must be in [0, 1)")
 
     def record(self) -> dict:
         """The settings as the mode set file keeps them."""
@@ -143,6 +142,7 @@ def calibration_run(cal: Calibration, mode: int):
         traj = simulate(sc, RecognisingOracle(sc.vehicle, sc.Ts, recognizer=_FeatureReader(cal.residual),
                                               **feature_params("oracle")))
         return traj, traj.matrix([f"x_{n}" for n in FEATURE_SETS["residual"]])
+    assert cal.controller is not None           # __post_init__ fills it in
     traj = simulate(sc, make_controller(cal.controller, sc.vehicle, sc.Ts, **feature_params(cal.controller)))
     return traj, trajectory_features(traj)
 
@@ -165,7 +165,8 @@ def _spread(key_sorted: np.ndarray, cuts: tuple[int, ...]) -> float:
                      for a, b in zip(bounds, bounds[1:])))
 
 
-def choose_groups(intervals: dict[int, dict[str, list[float]]], feature_set: str = "tracking") -> dict[str, list[list[int]]]:
+def choose_groups(intervals: dict[int, dict[str, list[float]]],
+                  feature_set: str = "tracking") -> dict[str, list[list[int]]]:
     """The levels' mode groups, one contiguous partition per feature of the modes sorted by their
     interval centres.  Two modes are told apart by a feature when a cut between them falls in a
     gap between the intervals on either side (a clean cut).  Chosen: the partitions that tell the
@@ -201,6 +202,7 @@ def choose_groups(intervals: dict[int, dict[str, list[float]]], feature_set: str
         score = (alone, n_clean, -spread)
         if best_score is None or score > best_score:
             best, best_score = combo, score
+    assert best is not None                     # the product of the options is never empty
     out = {}
     for feat, cuts in zip(feats, best):
         bounds = (0,) + cuts + (len(MODES),)
@@ -222,9 +224,9 @@ def derive_membership(intervals: dict[int, dict[str, list[float]]], feature_set:
         u_hi = sig6(float(hi.max()) + 0.5 * span)
         min_w = 1e-3 * (u_hi - u_lo)
         trans = []
-        for a, b in zip(g_modes, g_modes[1:]):
-            right = max(intervals[m][feat][1] for m in a)
-            left = min(intervals[m][feat][0] for m in b)
+        for g_left, g_right in zip(g_modes, g_modes[1:]):
+            right = max(intervals[m][feat][1] for m in g_left)
+            left = min(intervals[m][feat][0] for m in g_right)
             t0, t1 = min(right, left), max(right, left)
             if t1 - t0 < min_w:
                 mid = 0.5 * (t0 + t1)
@@ -261,8 +263,8 @@ def derive_rules(intervals, membership, feature_set: str = "tracking", decay: fl
         s = np.zeros((len(MODES), n_l))
         for r, m in enumerate(MODES):
             cov = _coverage(vars_[f], *intervals[m][f])
-            for l in range(n_l):
-                s[r, l] = max(cov[l2] * decay ** abs(l - l2) for l2 in range(n_l))
+            for t in range(n_l):
+                s[r, t] = max(cov[t2] * decay ** abs(t - t2) for t2 in range(n_l))
         score[f] = s
     rules = []
     for i, j, k in itertools.product(*(range(len(vars_[f].terms)) for f in feats)):
@@ -276,6 +278,7 @@ def build_modeset(cal: Calibration | None = None, progress=None) -> dict:
     fs = cal.features
     intervals = measure_intervals(cal, progress)
     membership, groups = derive_membership(intervals, fs)
+    assert cal.decay is not None                # __post_init__ fills it in
     rules = derive_rules(intervals, membership, fs, cal.decay)
     return {
         "format": FORMAT_VERSION,

@@ -138,30 +138,16 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def _run_into(out: Path, scenario, controller, args, params) -> list[Path]:
-    from mmftc.report.figures import plot_run
+    from mmftc.report.run import write_run
     from mmftc.sim.loop import simulate
-    from mmftc.sim.metrics import run_metrics
-    from mmftc.sim.trajectory import atomic_write_json
 
     progress = None if args.quiet else _progress_bar(f"{scenario.name} / {args.controller}")
     traj = simulate(scenario, controller, progress=progress)
-    metrics = run_metrics(traj)     # the contract metrics, qp_fallbacks, invalid_inputs, in_stable_range
-    csv_path = traj.to_csv(out / "trajectory.csv")
-    record = {"scenario": scenario.name, "controller": args.controller, "params": params, "metrics": metrics}
-    from mmftc.sim.criteria import manoeuvre_criteria
-    crit = {k: v for k, v in manoeuvre_criteria(traj, scenario).items() if v is not None}
+    record, written = write_run(out, traj, scenario, args.controller, params, figures=not args.no_figure)
+    metrics, crit = record["metrics"], record.get("criteria")
     if crit:
-        record["criteria"] = crit
         print("  manoeuvre criteria: " + ", ".join(
             f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in crit.items()))
-    atomic_write_json(out / "metrics.json", record)
-    written = [csv_path, out / "metrics.json"]
-    if not args.no_figure:
-        written.append(plot_run(traj, out / "figures" / "run.png"))
-        from mmftc.sim.paths import PathFollower
-        if isinstance(scenario.steer, PathFollower):
-            from mmftc.report.figures import plot_path
-            written.append(plot_path(traj, scenario.steer.path, scenario.vehicle.body, out / "figures" / "path.png"))
     print(f"{scenario.name} with {args.controller}: {len(traj)} steps, "
           f"{'stable' if metrics['stable'] else 'DIVERGED: ' + traj.meta['divergence_reason']}")
     print(f"  yaw-rate error max {metrics['yaw_rate_error_max']:.4g} rad/s, "
@@ -285,21 +271,16 @@ def cmd_controllers(args: argparse.Namespace) -> int:
 
 def cmd_vehicle(args: argparse.Namespace) -> int:
     import dataclasses
-    import math
 
-    from mmftc.params import G, vehicle_preset
-    from mmftc.vehicle.model import ModelParams
-    from mmftc.vehicle.tyre import peak_slip
-
-    from mmftc.params import TYRE_SETS
+    from mmftc.params import TYRE_SETS, vehicle_preset
+    from mmftc.vehicle.summary import vehicle_summary
 
     veh = vehicle_preset(args.preset, args.surface, args.layout)
-    b = veh.body
     print(f"vehicle preset {veh.name!r} on {veh.tyre.name!r}, layout {veh.layout!r} (SI units)")
     pj = TYRE_SETS[veh.tyre_set]
     print(f"  tyre set {veh.tyre_set!r}: " + ("MathWorks' constant Magic Formula sets (docs/model.md)" if pj is None
                                             else pj.source))
-    for group in (b, veh.limits, veh.stability):
+    for group in (veh.body, veh.limits, veh.stability):
         print(f"[{type(group).__name__}]")
         for f in dataclasses.fields(group):
             print(f"  {f.name:<20} {getattr(group, f.name):.6g}")
@@ -307,25 +288,22 @@ def cmd_vehicle(args: argparse.Namespace) -> int:
     for d, mf in (("longitudinal", veh.tyre.longitudinal), ("lateral", veh.tyre.lateral)):
         print(f"  {d:<12} B {mf.B:g}  C {mf.C:g}  D {mf.D:g}  E {mf.E:g}  pK2 {mf.pK2:g}  pK3 {mf.pK3:g}  "
               f"Fz0 {mf.Fz0:g} N  peak slip at Fz0 {mf.peak_slip:.4f}")
-    mp = ModelParams.from_vehicle(veh)
-    fz = b.static_loads()
-    K = mp.understeer_gradient()
+    ds = vehicle_summary(veh)
     print("[derived]")
-    print(f"  static loads fl fr rl rr   {', '.join(f'{x:.1f}' for x in fz)} N "
-          f"(front axle {100 * b.lr / b.L:.1f} % of the weight)")
-    print(f"  lateral peak slip f / r    {float(peak_slip(veh.tyre.lateral, fz[0])):.4f} / "
-          f"{float(peak_slip(veh.tyre.lateral, fz[2])):.4f} rad")
-    print(f"  cornering stiffness C_f    {mp.C_af:.1f} N/rad (front axle, eq. 6)")
-    print(f"  cornering stiffness C_r    {mp.C_ar:.1f} N/rad (rear axle, eq. 6)")
-    print(f"  slip stiffness C_k         {', '.join(f'{c:.1f}' for c in mp.C_k)} N (eq. 4)")
-    print(f"  understeer gradient K      {K:.4e} s^2/m^2  (K L = {math.degrees(K * mp.L) * G:.2f} deg/g)")
-    if K > 0:
-        print(f"  characteristic speed       {1 / math.sqrt(K):.1f} m/s")
-    for v in (10.0, 20.0, 30.0):
-        print(f"  yaw-rate gain at {v:>4.0f} m/s   {v / (mp.L * (1 + K * v * v)):.4f} 1/s")
-    msh = b.m_sprung * b.h_s
-    print(f"  roll gradient              {math.degrees(msh / (b.K_roll - msh * G)) * G:.2f} deg/g")
-    print(f"  roll natural frequency     {math.sqrt((b.K_roll - msh * G) / b.Ix) / (2 * math.pi):.2f} Hz")
+    print(f"  static loads fl fr rl rr   {', '.join(f'{x:.1f}' for x in ds.static_loads)} N "
+          f"(front axle {100 * ds.front_weight_share:.1f} % of the weight)")
+    print(f"  lateral peak slip f / r    {ds.peak_slip_front:.4f} / {ds.peak_slip_rear:.4f} rad")
+    print(f"  cornering stiffness C_f    {ds.C_af:.1f} N/rad (front axle, eq. 6)")
+    print(f"  cornering stiffness C_r    {ds.C_ar:.1f} N/rad (rear axle, eq. 6)")
+    print(f"  slip stiffness C_k         {', '.join(f'{c:.1f}' for c in ds.C_k)} N (eq. 4)")
+    print(f"  understeer gradient K      {ds.understeer_gradient:.4e} s^2/m^2  "
+          f"(K L = {ds.understeer_deg_per_g:.2f} deg/g)")
+    if ds.characteristic_speed is not None:
+        print(f"  characteristic speed       {ds.characteristic_speed:.1f} m/s")
+    for v, gain in ds.yaw_rate_gains:
+        print(f"  yaw-rate gain at {v:>4.0f} m/s   {gain:.4f} 1/s")
+    print(f"  roll gradient              {ds.roll_gradient_deg_per_g:.2f} deg/g")
+    print(f"  roll natural frequency     {ds.roll_frequency:.2f} Hz")
     return 0
 
 
@@ -390,15 +368,13 @@ def _modes_into(out: Path, names, args) -> None:
 
 
 def cmd_modeset(args: argparse.Namespace) -> int:
-    from mmftc.calibration import Calibration, build_modeset, write_modeset
-
     from mmftc.atomic import check_output_file
+    from mmftc.calibration import Calibration, build_modeset, write_modeset
+    from mmftc.recognizer.modeset import feature_controller
 
     if args.controller is not None:
         _controller_names(args.controller)
-        if args.features == "residual" and args.controller != "oracle":
-            raise UserInputError(f"--controller {args.controller!r} is not allowed with --features residual: "
-                                 "the residual features are measured with 'oracle' (its observer reads them)")
+        feature_controller(args.features, args.controller, "--controller")
     check_output_file(args.out)
     cal = Calibration(controller=args.controller, speed=args.speed, steer_deg=args.steer_deg, features=args.features)
     progress = None if args.quiet else _progress_bar("modeset")
@@ -415,12 +391,12 @@ def cmd_modeset(args: argparse.Namespace) -> int:
 
 
 def cmd_recognition(args: argparse.Namespace) -> int:
-    from mmftc.recognizer.modeset import feature_set_of, load_modeset
+    from mmftc.recognizer.modeset import check_modeset_file, feature_controller, feature_set_of, load_modeset
     from mmftc.recognizer.recognizer import FuzzyRecognizer, ResidualFuzzyRecognizer
 
     features = args.features
     if args.modeset is not None:
-        _check_modeset_file(args.modeset)
+        check_modeset_file(args.modeset)
         try:
             in_file = feature_set_of(load_modeset(args.modeset))
         except AttributeError:
@@ -430,12 +406,9 @@ def cmd_recognition(args: argparse.Namespace) -> int:
                                  f"that mode set is made for the {in_file} features")
         features = in_file
     features = features or "residual"
-    if args.controller is None:
-        args.controller = "oracle" if features == "residual" else "mpc"
-    _controller_names(args.controller)
-    if features == "residual" and args.controller != "oracle":
-        raise UserInputError(f"--controller {args.controller!r} is not allowed with the residual features: "
-                             "they are read with 'oracle' (its observer reads the residuals)")
+    if args.controller is not None:
+        _controller_names(args.controller)
+    args.controller = feature_controller(features, args.controller, "--controller")
     try:
         cls = ResidualFuzzyRecognizer if features == "residual" else FuzzyRecognizer
         rec = cls.from_modeset(args.modeset)
@@ -451,20 +424,6 @@ def cmd_recognition(args: argparse.Namespace) -> int:
     print(f"wrote {out / 'recognition.md'} and {out / 'recognition.json'}")
     _say_replaced(staged)
     return 0
-
-
-def _check_modeset_file(path) -> None:
-    """A mode set file is a regular UTF-8 JSON file of sane size (``mmftc.userfiles``)."""
-    import json
-
-    from mmftc.userfiles import read_user_text
-    text = read_user_text(path, "mode set")
-    try:
-        json.loads(text)
-    except RecursionError:
-        raise UserInputError(f"mode set file {path}: nested too deeply") from None
-    except ValueError as e:
-        raise UserInputError(f"mode set file {path}: not valid JSON ({e})") from None
 
 
 def _recognition_into(out: Path, rec, args) -> None:
@@ -508,20 +467,22 @@ def _campaign_progress(stream=None):
 
 def cmd_campaign(args: argparse.Namespace) -> int:
     from mmftc.campaign import Campaign, load_campaign_file
-
+    from mmftc.campaign.folder import check_campaign_out, claim_campaign_folder
     from mmftc.campaign.runner import check_scheduler_address
 
     if args.workers is not None and not 1 <= args.workers <= 1024:
         raise UserInputError(f"--workers = {args.workers} is not allowed: must be in [1, 1024]")
     if args.scheduler is not None:
         check_scheduler_address(args.scheduler)
-    _check_campaign_out(args.out)
+    check_campaign_out(args.out)
     spec, folder = load_campaign_file(args.spec)
     if args.scheduler is not None and not args.dry_run:
         from mmftc.campaign.runner import probe_scheduler
         probe_scheduler(args.scheduler)      # before anything is written: a clear line, not a hang
     camp = Campaign(spec, args.out, folder, warn=_warn)
-    _campaign_folder(camp, args)
+    said = claim_campaign_folder(args.out, camp.hash, force=args.force, dry_run=args.dry_run)
+    if said:
+        print(said)
     if args.dry_run:
         from collections import Counter
         by = Counter(r.params["family"] for r in camp.runs)
@@ -604,54 +565,6 @@ def cmd_export_fmu(args: argparse.Namespace) -> int:
               "FMI 2.0 co-simulation")
     print("  it runs in the host's Python, which needs mmftc installed (pip install 'mmftc[fmi]')")
     return 0
-
-
-def _check_campaign_out(out) -> None:
-    """A campaign's --out, checked before any work: not empty, not a file, writable."""
-    if out is None or str(out).strip() == "":
-        raise UserInputError("--out is empty: give the campaign's output folder")
-    p = Path(out)
-    if (p.exists() or p.is_symlink()) and not p.is_dir():
-        raise UserInputError(f"--out {p} is a file, not a folder: give a folder")
-    probe = p if p.is_dir() else p.absolute().parent
-    while not probe.exists():
-        probe = probe.parent
-    if not probe.is_dir():
-        raise UserInputError(f"--out {p}: cannot write there ({probe} is not a folder)")
-    if not os.access(probe, os.W_OK | os.X_OK):
-        raise UserInputError(f"--out {p}: cannot write there (permission denied in {probe})")
-    try:
-        import tempfile
-        tempfile.TemporaryDirectory(dir=probe).cleanup()
-    except OSError as e:
-        raise UserInputError(f"--out {p}: cannot write there ({e.strerror or type(e).__name__})") from None
-
-
-def _campaign_folder(camp, args) -> None:
-    """A campaign folder holds one campaign: the same spec resumes; a folder that holds anything
-    else (another campaign, other files) is refused, or with --force replaced whole."""
-    import json
-    import shutil
-    out = Path(args.out)
-    if not out.is_dir() or next(iter(out.iterdir()), None) is None:
-        return
-    same = False
-    try:
-        old = json.loads((out / "campaign.json").read_bytes())
-        same = isinstance(old, dict) and old.get("spec_hash") == camp.hash
-    except (OSError, ValueError):
-        pass
-    if same and not args.force:
-        return
-    if not args.force:
-        what = "a different campaign" if (out / "campaign.json").exists() else "other files"
-        raise UserInputError(f"--out {out} holds {what}: give --force to replace that folder whole, or choose "
-                             "another folder")
-    if args.dry_run:
-        print(f"  --force: {out} would be replaced whole")
-        return
-    shutil.rmtree(out)
-    print(f"  --force: replaced {out} whole; the campaign starts afresh")
 
 
 def _float_list(text: str, name: str, low: float, high: float) -> list[float]:

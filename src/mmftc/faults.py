@@ -187,7 +187,7 @@ class FaultEvent:
     def active(self, t: float) -> bool:
         return t >= self.start - _TIME_EPS and (self.end is None or t < self.end - _TIME_EPS)
 
-    def overlaps(self, other: "FaultEvent") -> bool:
+    def overlaps(self, other: FaultEvent) -> bool:
         end_a = math.inf if self.end is None else self.end
         end_b = math.inf if other.end is None else other.end
         return self.start < end_b - _TIME_EPS and other.start < end_a - _TIME_EPS
@@ -248,7 +248,7 @@ class FaultSchedule:
                     delta[a] = v
         return ActuatorFault(tuple(sigma), tuple(delta))
 
-    def __add__(self, other: "FaultSchedule") -> "FaultSchedule":
+    def __add__(self, other: FaultSchedule) -> FaultSchedule:
         return FaultSchedule(self.events + other.events)
 
 
@@ -432,6 +432,6 @@ class FaultPlan:
         return classify(fault, layout=self.layout)
 
     @staticmethod
-    def of(modes: Sequence[tuple[float, int]] | None = None, events: Iterable[FaultEvent] = ()) -> "FaultPlan":
+    def of(modes: Sequence[tuple[float, int]] | None = None, events: Iterable[FaultEvent] = ()) -> FaultPlan:
         return FaultPlan(ModeSchedule(tuple((float(t), int(m)) for t, m in modes)) if modes else None,
                          tuple(events))

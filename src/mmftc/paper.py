@@ -199,9 +199,9 @@ def report_markdown(summary: dict, extra: dict, controllers, tests, figures: boo
                       "| | paper MMFTCS | ours mmftcs | paper MPC | ours mpc |", "| --- | --- | --- | --- | --- |"]
             for key, label in (("yaw_rate_error_max", "yaw-rate error max (rad/s)"),
                                ("alpha_f_error_max", "α_f error max (rad)")):
-                ours = lambda c: _fmt(e[c]["from_first_switch"][key]) if c in e else "–"  # noqa: E731
-                lines.append(f"| {label} | {paper['mmftcs'][key]} | {ours('mmftcs')} | "
-                             f"{paper['mpc'][key]} | {ours('mpc')} |")
+                ours = {c: _fmt(e[c]["from_first_switch"][key]) if c in e else "–" for c in ("mmftcs", "mpc")}
+                lines.append(f"| {label} | {paper['mmftcs'][key]} | {ours['mmftcs']} | "
+                             f"{paper['mpc'][key]} | {ours['mpc']} |")
         if figures:
             lines += [""] + [f"![{test} {c}](figures/{test}_{c}.png)" for c in controllers]
         lines.append("")

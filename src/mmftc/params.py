@@ -127,7 +127,7 @@ class MagicFormula:
         At the nominal load; load sensitivity moves it by ``B / B(Fz)``.  (Solved once, when
         the set is built.)
         """
-        return self._peak_slip
+        return self._peak_slip  # type: ignore[attr-defined]  # set in __post_init__, not a dataclass field
 
     def _solve_peak_slip(self) -> float:
         target = math.tan(math.pi / (2.0 * self.C))
@@ -219,7 +219,8 @@ class PacejkaSet:
 
     def cornering_stiffness(self, fz):
         """K_y(Fz) = |pKy1| Fz0 sin(pKy4 atan(Fz / (pKy2 Fz0))), N/rad per tyre (MF 5.2/6.1, no camber)."""
-        return abs(self.pKy1) * self.Fz0 * np.sin(self.pKy4 * np.arctan(np.asarray(fz, dtype=float) / (self.pKy2 * self.Fz0)))
+        return abs(self.pKy1) * self.Fz0 * np.sin(
+            self.pKy4 * np.arctan(np.asarray(fz, dtype=float) / (self.pKy2 * self.Fz0)))
 
     def lateral_fit(self) -> tuple[float, float, float]:
         """(p_K1, p_K2, p_K3) of eq. (4)'s form for the cornering stiffness: p_K1 the MF law's
@@ -242,7 +243,7 @@ class PacejkaSet:
                 break
         return float(k1), float(p[0]), float(p[1])
 
-    def dry(self) -> "TyreParams":
+    def dry(self) -> TyreParams:
         """The set in mmftc's form.  Longitudinally eq. (4) is MF 5.2's K_x law itself
         (p_K1 = pKx1, p_K2 = pKx2, p_K3 = pKx3); laterally :meth:`lateral_fit` of the MF
         cornering stiffness law.  C = pC1, D = pD1 (the friction at Fz0), E = pE1."""
@@ -513,11 +514,11 @@ class Vehicle:
         """'front-and-rear-steer' or 'front-steer-only' (``limits.rear_steer``)."""
         return FRONT_AND_REAR_STEER if self.limits.rear_steer else FRONT_STEER_ONLY
 
-    def with_surface(self, name: str) -> "Vehicle":
+    def with_surface(self, name: str) -> Vehicle:
         """The same vehicle on another surface's tyre set."""
         return replace(self, tyre=surface(name, self.tyre_set))
 
-    def with_layout(self, layout: str) -> "Vehicle":
+    def with_layout(self, layout: str) -> Vehicle:
         """The same vehicle with another steer layout (:data:`LAYOUTS`)."""
         if layout not in LAYOUTS:
             raise UnknownNameError("layout", layout, list(LAYOUTS))

@@ -12,7 +12,7 @@ from collections.abc import Callable, Sequence
 from mmftc.control.registry import controller_params, make_controller
 from mmftc.faults import MODES
 from mmftc.params import STATE_NAMES
-from mmftc.recognizer.modeset import features_from
+from mmftc.recognizer.modeset import feature_controller, features_from
 from mmftc.sim.loop import REF_NAMES, simulate
 from mmftc.sim.metrics import compute_metrics, qp_fallbacks
 from mmftc.sim.scenario import Scenario, parse_scenario
@@ -60,7 +60,8 @@ def mode_hold_study(controllers: Sequence[str], modes: Sequence[int] = MODES,
             m = compute_metrics(traj, t_start=onset)
             rows.append({"mode": mode, "controller": name, **m,
                          "qp_fallbacks": qp_fallbacks(traj),
-                         "max_abs_torque_cmd": float(max(abs(traj[f"u_T_{w}"]).max() for w in ("fl", "fr", "rl", "rr"))),
+                         "max_abs_torque_cmd": float(max(abs(traj[f"u_T_{w}"]).max()
+                                                         for w in ("fl", "fr", "rl", "rr"))),
                          "slack_max": float(traj["slack"].max()) if "slack" in traj else 0.0})
             done += 1
             if progress:
@@ -100,9 +101,8 @@ def recognition_study(recognizer, controller: str = "mpc", modes: Sequence[int] 
     from mmftc.sim.metrics import LAMBDA_COLUMNS
 
     residual = getattr(recognizer, "reads_deliverable", False)
-    if residual and controller != "oracle":
-        raise ValueError(f"controller = {controller!r} is not allowed for a recognizer of the residuals: "
-                         "must be 'oracle'")
+    if residual:
+        feature_controller("residual", controller)
 
     onset = scenario_kw.get("onset", 2.0)
     at = {m: i for i, m in enumerate(MODES)}          # row / column of each mode

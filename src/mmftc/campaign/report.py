@@ -317,7 +317,7 @@ def plot_safety(rows, path: Path, controllers) -> str | None:
     fig, ax = plt.subplots(figsize=(max(6.0, 0.45 * len(labels) + 2.5), 4.4))
     x = np.arange(len(labels))
     bottom = np.zeros(len(labels))
-    for k, (key, name, col) in enumerate(CAUSES):
+    for k, (_key, name, col) in enumerate(CAUSES):
         h = np.array([s[k] for s in stacks])
         ax.bar(x, h, 0.75, bottom=bottom, color=col, label=name)
         bottom += h
@@ -640,7 +640,8 @@ def load_folder(folder: str | Path) -> tuple[list[dict], str, dict | None]:
         try:
             rows = pq.read_table(table).to_pylist()
         except Exception as e:     # a damaged table is the user's file: one line
-            raise UserInputError(f"campaign-report {out}: results.parquet cannot be read ({type(e).__name__})") from None
+            raise UserInputError(f"campaign-report {out}: results.parquet cannot be read "
+                                 f"({type(e).__name__})") from None
     elif (out / "runs").is_dir():
         order = {str(r.get("run_id")): i for i, r in enumerate(meta.get("campaign.json", {}).get("runs", []))
                  if isinstance(r, dict)}

@@ -35,6 +35,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict
 from pathlib import Path
+from typing import Any
 
 from mmftc.campaign.spec import CampaignSpec, Run, expand, spec_hash
 from mmftc.errors import UserInputError
@@ -140,7 +141,7 @@ class Campaign:
         self.out = Path(out)
         self.folder = Path(folder).resolve()
         """The spec's folder (base scenario files are relative to it)."""
-        self.runs = expand(spec, folder)
+        self.runs = expand(spec, Path(folder))
         self.hash = spec_hash(spec)
         self.runs_dir = self.out / "runs"
         self.warn = warn or (lambda msg: None)
@@ -266,7 +267,7 @@ class Campaign:
         todo = self.pending(retry_failed, done)
         total = len(self.runs)
         done_before = total - len(todo)
-        counts = {"total": total, "skipped": done_before, "ran": 0, "failed": 0}
+        counts: dict[str, Any] = {"total": total, "skipped": done_before, "ran": 0, "failed": 0}
         failed_before = 0 if retry_failed else sum(r.get("status") == "failed" for r in done.values())
         t_start = time.perf_counter()
 
@@ -476,7 +477,7 @@ def probe_scheduler(address: str, timeout: float | None = None) -> str:
     where = f"--scheduler {address}"
     try:
         sock = socket.create_connection((host, port), timeout=timeout)
-    except socket.timeout:
+    except TimeoutError:
         raise UserInputError(f"{where}: no connection within {timeout:g} s (is the host up, and the port "
                              "open?)") from None
     except OSError as e:
@@ -492,7 +493,7 @@ def probe_scheduler(address: str, timeout: float | None = None) -> str:
                     if not b:
                         break
                     head += b
-            except socket.timeout:
+            except TimeoutError:
                 raise UserInputError(f"{where}: the service there sent nothing within {timeout:g} s: not a "
                                      "Dask scheduler (the dashboard's port, 8787, is not the scheduler's; "
                                      "that is usually 8786)") from None

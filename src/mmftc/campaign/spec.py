@@ -47,6 +47,7 @@ import itertools
 import json
 import math
 import tomllib
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -320,7 +321,7 @@ def _fault_cases(axes: list[FaultAxis]) -> list[dict]:
     if not axes:
         return [{"fault_kind": "scenario", "fault_actuators": None, "fault_magnitude": None,
                  "fault_onset": None, "mode": None, "_modes": None, "_faults": None}]
-    cases = []
+    cases: list[dict] = []
     for ax in axes:
         if ax.kind == "none":
             cases.append({"fault_kind": "none", "fault_actuators": None, "fault_magnitude": None,
@@ -334,7 +335,7 @@ def _fault_cases(axes: list[FaultAxis]) -> list[dict]:
                               "fault_onset": t0, "mode": m, "_modes": modes, "_faults": []})
         else:
             for a, mag, t0 in itertools.product(ax.actuators, ax.magnitude, ax.onset):
-                f = {"actuators": a, "kind": ax.kind, "start": t0}
+                f: dict[str, Any] = {"actuators": a, "kind": ax.kind, "start": t0}
                 if ax.end is not None:
                     f["end"] = ax.end
                 if ax.kind == "loss_of_effectiveness":
@@ -406,17 +407,20 @@ def expand(spec: CampaignSpec, folder: Path | str = ".", validate: bool = True) 
                 bases.append(_base_scenario(name, folder))
             except UserInputError as e:
                 raise UserInputError(f"{where}.scenarios[{si}]: {e}") from None
-        speeds = fam.speed or [None]
-        mus = fam.mu or [None]
-        seeds = fam.seed or [None]
-        delays = fam.delay_steps or [None]
-        noises = fam.state_noise or [None]
+        speeds: Sequence[float | None] = fam.speed or [None]
+        mus: Sequence[float | None] = fam.mu or [None]
+        seeds: Sequence[int | None] = fam.seed or [None]
+        delays: Sequence[int | None] = fam.delay_steps or [None]
+        noises: Sequence[bool | None] = fam.state_noise or [None]
         cases = _fault_cases(fam.faults)
         if spec.fault_free_twins and not any(c["fault_kind"] == "none" for c in cases):
             # the fault-free twin of every scenario, for the fault costs (summary.with_fault_costs)
             cases.append({"fault_kind": "none", "fault_actuators": None, "fault_magnitude": None,
                           "fault_onset": None, "mode": 8, "_modes": [], "_faults": []})
-        cars = itertools.product(fam.vehicle or [None], fam.layout or [None], fam.controller_vehicle or [None])
+        vehicles: Sequence[str | None] = fam.vehicle or [None]
+        layouts: Sequence[str | None] = fam.layout or [None]
+        controller_vehicles: Sequence[str | None] = fam.controller_vehicle or [None]
+        cars = itertools.product(vehicles, layouts, controller_vehicles)
         for (base, label), (veh, lay, cv), v, mu, seed, delay, noise, case in itertools.product(
                 bases, list(cars), speeds, mus, seeds, delays, noises, cases):
             d = copy.deepcopy(base)

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 from collections import defaultdict
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -241,8 +242,8 @@ def mpc_in_range(rows: list[dict], reference: str = "mpc") -> dict[tuple, bool] 
     ref = [r for r in rows if r.get("controller") == reference]
     if not ref:
         return None
-    return {_pair_key(r): _flag(r.get("in_stable_range")) for r in ref
-            if r.get("status") == "ok" and _flag(r.get("in_stable_range")) is not None}
+    return {_pair_key(r): flag for r in ref
+            if r.get("status") == "ok" and (flag := _flag(r.get("in_stable_range"))) is not None}
 
 
 def less_stable_than_mpc_runs(rows: list[dict], reference: str = "mpc",
@@ -259,12 +260,14 @@ def less_stable_than_mpc_runs(rows: list[dict], reference: str = "mpc",
 
 
 def less_stable_counts(rows: list[dict], twins: dict[tuple, bool] | None,
-                        controllers, reference: str = "mpc") -> dict[str, int | None]:
+                        controllers, reference: str = "mpc") -> Mapping[str, int | None]:
     """Per controller, how many of ``rows`` are less stable than ``reference``'s twin."""
     if twins is None:
         return {c: None for c in controllers}
     counts = {c: 0 for c in controllers}
-    for r in less_stable_than_mpc_runs(rows, reference, twins):
+    runs = less_stable_than_mpc_runs(rows, reference, twins)
+    assert runs is not None         # None only where twins is
+    for r in runs:
         counts[r["controller"]] = counts.get(r["controller"], 0) + 1
     return counts
 
@@ -321,7 +324,7 @@ def by_car(rows: list[dict]) -> dict:
     groups: dict[str, dict[str, list]] = defaultdict(lambda: defaultdict(list))
     for r in rows:
         groups[" / ".join(str(r.get(k)) for k in CAR_KEYS)][r["controller"]].append(r)
-    out = {}
+    out: dict[str, dict] = {}
     for key, d in groups.items():
         out[key] = {}
         for c, rs in d.items():
@@ -343,7 +346,8 @@ def summary_markdown(s: dict, wall: dict | None = None) -> str:
              "in all (the sum over runs of each run's wall time)." + (
                  f" {wall['ran']} run this time in {wall['wall_s']:.0f} s on {wall['workers']} "
                  f"worker(s) ({wall['skipped']} already done)." if wall else ""), "",
-             "| controller | runs | failed | stable share | in stable range | yaw-rate error max p50 / p90 / p99 / max (rad/s) "
+             "| controller | runs | failed | stable share | in stable range "
+             "| yaw-rate error max p50 / p90 / p99 / max (rad/s) "
              "| yaw-rate error RMS p50 / p90 | alpha_f error max p50 / p90 (rad) | slip ratio max p90 |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for c, st in s["controllers"].items():

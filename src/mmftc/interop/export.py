@@ -56,7 +56,8 @@ def _require():
     try:
         import pythonfmu  # noqa: F401
     except ImportError:
-        raise UserInputError("export-fmu needs pythonfmu: pip install 'mmftc[fmi]' (or pip install pythonfmu)") from None
+        raise UserInputError("export-fmu needs pythonfmu: pip install 'mmftc[fmi]' "
+                             "(or pip install pythonfmu)") from None
 
 
 def check_fmu_out(out: str | os.PathLike, force: bool = False) -> Path:
@@ -92,7 +93,7 @@ def _place(partial: Path, out: Path, force: bool) -> None:
         os.replace(partial, out)
 
 
-def _build(out: Path, base: str, cls: str, config: dict, force: bool = False) -> Path:
+def _build(out: str | os.PathLike, base: str, cls: str, config: dict, force: bool = False) -> Path:
     """Write the FMU to ``out`` (checked by ``check_fmu_out`` first)."""
     _require()
     from pythonfmu import FmuBuilder

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import shutil
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -59,7 +60,7 @@ class FMUController(StatefulController):
         self._vr_mode = vr.get("mode_signal")
         self._vr_u = [vr[n] for n in COMMANDS]
         self._vr_status = vr.get("status")
-        self._fmu = None
+        self._fmu: Any = None           # fmpy's FMU2Slave while instantiated (fmpy ships no types)
         self._dir = None
         self._errored = False
         self.reset()
@@ -83,9 +84,9 @@ class FMUController(StatefulController):
             var = self._vars.get(k)
             if var is None:
                 raise UserInputError(f"{self.path}: no FMU variable {k!r} to set")
-            ref = [var.valueReference]
-            {"Real": lambda: f.setReal(ref, [float(v)]), "Integer": lambda: f.setInteger(ref, [int(v)]),
-             "Boolean": lambda: f.setBoolean(ref, [bool(v)]), "String": lambda: f.setString(ref, [str(v)])}[var.type]()
+            setter, cast = {"Real": (f.setReal, float), "Integer": (f.setInteger, int),
+                            "Boolean": (f.setBoolean, bool), "String": (f.setString, str)}[var.type]
+            setter([var.valueReference], [cast(v)])
         f.enterInitializationMode()
         f.exitInitializationMode()
         super().reset()

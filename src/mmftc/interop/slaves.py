@@ -44,6 +44,7 @@ installed.  Variables, SI units, angles in rad:
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 from xml.etree.ElementTree import SubElement
 
 import numpy as np
@@ -54,6 +55,9 @@ from mmftc.faults import ActuatorFault
 from mmftc.params import ACTUATORS, STATE_NAMES, WHEELS
 
 from mmftc.interop.slaves_names import COMMANDS, REF_INPUTS, SCALAR_INPUTS  # noqa: E402
+
+if TYPE_CHECKING:
+    from mmftc.control.base import Controller
 
 
 class _Slave(Fmi2Slave):
@@ -92,7 +96,7 @@ def _var_class(kind):
 class ControllerSlave(_Slave):
     """An mmftc controller as an FMI 2.0 co-simulation slave (see the module's text)."""
 
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)
         cfg = self.config
         self.author = "mmftc"
@@ -126,9 +130,9 @@ class ControllerSlave(_Slave):
             self.register_variable(Real(name, causality=Fmi2Causality.output, getter=lambda i=i: float(self._u[i])))
         self.register_variable(Integer("status", causality=Fmi2Causality.output, variability=Fmi2Variability.discrete,
                                        getter=lambda: int(self._status)))
-        self._controller = None
+        self._controller: Controller | None = None
 
-    def exit_initialization_mode(self):
+    def exit_initialization_mode(self) -> bool:
         from mmftc.control.registry import make_controller
         from mmftc.params import vehicle_preset
         from mmftc.sim.loop import LoopConfig
@@ -185,7 +189,7 @@ class ControllerSlave(_Slave):
 class PlantSlave(_Slave):
     """mmftc's 8DOF plant as an FMI 2.0 co-simulation slave (see the module's text)."""
 
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)
         from mmftc.vehicle.plant import PLANT_STATE_NAMES
 
@@ -210,7 +214,7 @@ class PlantSlave(_Slave):
         self._s = np.zeros(len(PLANT_STATE_NAMES))
         for j, name in enumerate(PLANT_STATE_NAMES):
             self.register_variable(Real(name, causality=Fmi2Causality.output, getter=lambda j=j: float(self._s[j])))
-        for j, name in enumerate(n for n in STATE_NAMES if n != "gamma"):
+        for name in (n for n in STATE_NAMES if n != "gamma"):
             jj = STATE_NAMES.index(name)
             self.register_variable(Real(name, causality=Fmi2Causality.output,
                                         getter=lambda jj=jj: float(self._derived()["x"][jj])))
@@ -221,7 +225,8 @@ class PlantSlave(_Slave):
             self.register_variable(Real(f"Fz_{w}", causality=Fmi2Causality.output,
                                         getter=lambda j=j: float(self._derived()["fz"][j])))
         # the faults (registered last: the other variables keep their value references)
-        self._faults = {"sigma": [1.0] * 6, "offset": [0.0] * 6, "stuck": [False] * 6, "stuck_value": [0.0] * 6}
+        self._faults: dict[str, list] = {"sigma": [1.0] * 6, "offset": [0.0] * 6, "stuck": [False] * 6,
+                                         "stuck_value": [0.0] * 6}
         for j, name in enumerate(ACTUATORS):
             for key, cls, start, what in (("sigma", Real, 1.0, "loss of effectiveness (eq. 9), in [0, 1]"),
                                           ("offset", Real, 0.0, "additive fault (eq. 9), SI units"),
@@ -233,7 +238,7 @@ class PlantSlave(_Slave):
                                            description=f"{name}: {what}",
                                            getter=lambda k=key, j=j: self._faults[k][j],
                                            setter=lambda v, k=key, j=j, c=conv: self._set_fault(k, j, c(v))))
-        self._fault = None
+        self._fault: ActuatorFault | str | None = None
         self._plant = None
         self._cache = None
 

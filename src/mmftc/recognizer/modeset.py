@@ -32,6 +32,24 @@ FEATURE_SETS = {"residual": residual_features.FEATURES, "tracking": ("dbeta", "d
 """The features of each feature set, in the order of the fuzzy system's inputs."""
 MODESET_FILES = {"residual": "modeset.json", "tracking": "modeset-tracking.json"}
 """The shipped mode set of each feature set, in ``mmftc/data``."""
+FEATURE_CONTROLLERS = {"residual": "oracle", "tracking": "mpc"}
+"""The controller each feature set is measured with by default (the calibration, the recognition
+study); the residual features only with ``oracle`` (:func:`feature_controller`)."""
+
+
+def feature_controller(feature_set: str, controller: str | None = None, what: str = "controller") -> str:
+    """The controller the features of ``feature_set`` are measured with: ``controller``, or (None) the
+    feature set's default, ``FEATURE_CONTROLLERS``.  The one home of the rule that the residual
+    features are measured with the oracle: its observer reads the actuator residuals
+    (``RecognisingOracle``); another controller for them is a ``UserInputError`` (a ``ValueError``)
+    that names ``what`` (the option or field that gave it)."""
+    if controller is None:
+        return FEATURE_CONTROLLERS[feature_set]
+    need = FEATURE_CONTROLLERS["residual"]
+    if feature_set == "residual" and controller != need:
+        raise UserInputError(f"{what} = {controller!r} is not allowed with the residual features: they are "
+                             f"measured with {need!r} (its observer reads the actuator residuals)")
+    return controller
 FEATURES = FEATURE_SETS["tracking"]
 """The paper's tracking-error features (``features_from``)."""
 
@@ -78,6 +96,19 @@ def modeset_fis(ms: dict) -> FIS:
 
 def modeset_json(ms: dict) -> str:
     return json.dumps(ms, indent=1, sort_keys=False) + "\n"
+
+
+def check_modeset_file(path) -> None:
+    """A user's mode set file is a regular UTF-8 JSON file of sane size (``mmftc.userfiles``); a
+    ``UserInputError`` says what it is not."""
+    from mmftc.userfiles import read_user_text
+    text = read_user_text(path, "mode set")
+    try:
+        json.loads(text)
+    except RecursionError:
+        raise UserInputError(f"mode set file {path}: nested too deeply") from None
+    except ValueError as e:
+        raise UserInputError(f"mode set file {path}: not valid JSON ({e})") from None
 
 
 def feature_set_of(ms: dict) -> str:

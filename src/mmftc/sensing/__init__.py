@@ -1,5 +1,6 @@
 """What a production car measures, and what the controllers are given from it: the sensor sets
-and the sensor model (``sensors.py``), and the vehicle state estimator (``estimator.py``).
+and the sensor model (``sensors.py``), the vehicle state estimator (``estimator.py``), and the two
+over one run of the closed loop (``production.py``).
 docs/sensors.md has the figures, their sources and the measured accuracy."""
 
 from mmftc.sensing.estimator import (
@@ -8,6 +9,7 @@ from mmftc.sensing.estimator import (
                                    EstimatorState,
                                    VehicleStateEstimator,
 )
+from mmftc.sensing.production import Production, Sensed, wheel_spin
 from mmftc.sensing.sensors import (
                                    CHANNELS,
                                    PRODUCTION,
@@ -21,4 +23,5 @@ from mmftc.sensing.sensors import (
 )
 
 __all__ = ["CHANNELS", "PRODUCTION", "SENSOR_SETS", "Channel", "Estimate", "EstimatorConfig", "EstimatorState",
-           "Readings", "SensorModel", "SensorSet", "Truth", "VehicleStateEstimator", "sensor_set"]
+           "Production", "Readings", "Sensed", "SensorModel", "SensorSet", "Truth", "VehicleStateEstimator",
+           "sensor_set", "wheel_spin"]

@@ -10,10 +10,11 @@ State (8)::
 (sideslip, rad; yaw rate, rad/s; slip ratios; longitudinal speed v_x, m/s; the lateral
 accelerometer's offset, m/s²).  The gyro's residual offset is not a state: over a run of
 seconds the wheel speeds and the model cannot tell it from the model's own error (a filter that
-estimated it did worse, docs/sensors.md); its noise allowance covers it.  The slip angles are not states: with the steer angles the
-rack sensors read, the kinematics give them (``alpha_f = delta_f - beta - l_f gamma / v``,
-``alpha_r = delta_r - beta + l_r gamma / v``, the control model's own relation, in which its
-two slip-angle states are redundant).
+estimated it did worse, docs/sensors.md); its noise allowance covers it.  The slip angles are
+not states: with the steer angles the rack sensors read, the kinematics give them
+(``alpha_f = delta_f - beta - l_f gamma / v``, ``alpha_r = delta_r - beta + l_r gamma / v``,
+``vehicle.geometry.slip_angles``: the control model's own relation, in which its two slip-angle
+states are redundant).
 
 Prediction, over one control period with the actuator outputs the rack sensors and the torque
 estimates read (the inputs actually delivered, faults included): the yaw rate and the slip
@@ -60,6 +61,7 @@ from mmftc._jit import use_compiled
 from mmftc.params import G, Vehicle
 from mmftc.sensing.sensors import Readings, SensorSet
 from mmftc.vehicle import kernels
+from mmftc.vehicle.geometry import slip_angles, wheel_positions
 from mmftc.vehicle.model import ModelParams, linearise_discretise
 from mmftc.vehicle.plant import IGAMMA, IVX, IVY, IW, Plant, quasi_static_loads
 from mmftc.vehicle.tyre import combined_forces
@@ -170,8 +172,7 @@ class VehicleStateEstimator:
         M[:2, 2] = np.array([0.0, msh / b.Ix]) * self.Ts
         E = expm(M)
         self._roll_A, self._roll_B = E[:2, :2], E[:2, 2]
-        self._xw = np.array([b.lf, b.lf, -b.lr, -b.lr])
-        self._yw = np.array([0.5, -0.5, 0.5, -0.5]) * b.track
+        self._xw, self._yw = wheel_positions(b)
         self._plant = Plant(vehicle)
         self._v_min = self._plant.config.v_min
         self._compiled = use_compiled(compiled)
@@ -216,8 +217,7 @@ class VehicleStateEstimator:
         v = max(float(z[IV]), self._v_min)
         x = np.empty(8)
         x[0], x[1] = z[IB], z[IG]
-        x[2] = delta[0] - z[IB] - b.lf * z[IG] / v
-        x[3] = delta[1] - z[IB] + b.lr * z[IG] / v
+        x[2], x[3] = slip_angles(z[IB], z[IG], v, b.lf, b.lr, delta[0], delta[1])
         x[4:8] = z[IK]
         return x
 
@@ -226,16 +226,15 @@ class VehicleStateEstimator:
         if self._compiled:
             Phi, Bxi, g = np.empty((8, 8)), np.empty((8, 6)), np.empty(8)
             xi0, xir, steer = np.empty(8), np.empty(8), np.empty(2)
-            kernels.linearise(self._p, x, float(v), float(ax), float(ay), np.full(4, float(self.mu)), self.Ts, True, True,
-                              np.zeros(8), Phi, Bxi, g, xi0, xir, steer)
+            kernels.linearise(self._p, x, float(v), float(ax), float(ay), np.full(4, float(self.mu)), self.Ts,
+                              True, True, np.zeros(8), Phi, Bxi, g, xi0, xir, steer)
             return Phi, Bxi, g, xi0
         fz = quasi_static_loads(ax, ay, self.body)
         mp = ModelParams.from_vehicle(self.vehicle, mu=self.mu, Fz=fz, x_operating=x)
         Phi, Bxi, g = linearise_discretise(x, np.zeros(6), v, mp, self.Ts, False)
         vv = max(float(v), mp.v_min)
         xi0 = x.copy()
-        xi0[2] = -x[0] - mp.lf * x[1] / vv
-        xi0[3] = -x[0] + mp.lr * x[1] / vv
+        xi0[2], xi0[3] = slip_angles(x[0], x[1], vv, mp.lf, mp.lr)     # steer-free
         return Phi, Bxi, g, xi0
 
     def _loads(self, ax, ay):
@@ -261,8 +260,7 @@ class VehicleStateEstimator:
         H[0, IG] = 1.0
         # lateral acceleration from the tyre forces (combined slip, below), at the quasi-static loads
         fz = self._loads(ax, ay_true_est)
-        af = u[0] - beta - b.lf * gam / v
-        ar = u[1] - beta + b.lr * gam / v
+        af, ar = slip_angles(beta, gam, v, b.lf, b.lr, u[0], u[1])
         alpha = np.array([af, af, ar, ar])
         kap = np.asarray(z[IK], dtype=float)
         # the tyre forces under combined slip (the plant's friction ellipse), their slopes by

@@ -36,6 +36,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field, replace
+from typing import cast
 
 import numpy as np
 
@@ -210,7 +211,8 @@ def sensor_set(name: str = "ideal", overrides: dict[str, dict[str, float]] | Non
             chans[ch] = replace(chans[ch], **vals)
         except ValueError as e:
             raise ValueError(f"{ch}: {e}") from None
-    return SensorSet("production", chans, tuple(noise_scale) if noise_scale is not None else RESIDUAL_NOISE_SCALE)
+    scale = cast("tuple[float, float]", tuple(noise_scale)) if noise_scale is not None else RESIDUAL_NOISE_SCALE
+    return SensorSet("production", chans, scale)
 
 
 def quantise(value, q: float):
@@ -287,7 +289,7 @@ class SensorModel:
 
     def reset(self) -> None:
         self.rng = np.random.default_rng(self.seed)
-        self._hist = {c: deque(maxlen=n) for c, n in self._n_hist.items()}
+        self._hist: dict[str, deque] = {c: deque(maxlen=n) for c, n in self._n_hist.items()}
         self._last: dict[str, tuple[int, np.ndarray]] = {}
 
     def after_actuation(self, values: dict[str, np.ndarray]) -> None:

@@ -48,6 +48,7 @@ import math
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -203,7 +204,7 @@ class FMUPlant:
         self.step_size = step_size
         self.instance_name = instance_name
         self._unzipdir = None
-        self._fmu = None
+        self._fmu: Any = None           # fmpy's FMU2Slave/FMU3Slave while instantiated (fmpy ships no types)
         self._callbacks = None
         self._t = self._t_call = 0.0
         self._errored = False
@@ -215,7 +216,7 @@ class FMUPlant:
 
     # ------------------------------------------------------------------
     @classmethod
-    def from_scenario(cls, scenario) -> "FMUPlant":
+    def from_scenario(cls, scenario) -> FMUPlant:
         """The plant of a scenario's ``[plant]`` table (a relative path is the scenario file's)."""
         spec = scenario.spec.plant
         path = Path(spec.fmu)
@@ -286,7 +287,8 @@ class FMUPlant:
                             "Enumeration"):
                 if isinstance(value, bool) or int(value) != value:
                     raise TypeError
-                (f.setInteger if two else getattr(f, f"set{'Int64' if v.type == 'Enumeration' else v.type}"))(vr, [int(value)])
+                setter = f.setInteger if two else getattr(f, f"set{'Int64' if v.type == 'Enumeration' else v.type}")
+                setter(vr, [int(value)])
             elif v.type == "Boolean":
                 if not isinstance(value, bool):
                     raise TypeError
@@ -298,7 +300,8 @@ class FMUPlant:
             else:
                 raise TypeError
         except (TypeError, ValueError):
-            raise UserInputError(f"{self.path}: [plant] start.{name} = {value!r}: the FMU variable is a {v.type}") from None
+            raise UserInputError(f"{self.path}: [plant] start.{name} = {value!r}: "
+                                 f"the FMU variable is a {v.type}") from None
 
     def _instantiate(self):
         from fmpy import extract

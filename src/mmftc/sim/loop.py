@@ -6,7 +6,8 @@ One control step, every Ts, as the functions below (in this order)::
     fault schedule        _faults_at  -> ActuatorFault at t (stuck values held), true mode
     plant state (truth)   sense       -> x(k), v, IMU ax/ay; measured values (sensor noise)
     production sensors    Production.sense -> the sensors' readings, the state estimate x^(k),
-                                         v^ (``[sensors] set = "production"``, mmftc.sensing)
+                                         v^ (``[sensors] set = "production"``,
+                                         mmftc.sensing.production)
     reference model       _reference  -> R_r(k)
     controller.step       control     -> command u(k), its status and wall time
                                          (a command that is not finite: the last one held)
@@ -43,8 +44,7 @@ from mmftc.control.base import Command, Controller, Observation
 from mmftc.errors import UserInputError
 from mmftc.faults import ActuatorFault
 from mmftc.params import ACTUATORS, STATE_NAMES, WHEELS, ActuatorLimits
-from mmftc.sensing.estimator import Estimate, VehicleStateEstimator
-from mmftc.sensing.sensors import Readings, SensorModel, Truth, imu_specific_force
+from mmftc.sensing.production import Production, Sensed, wheel_spin  # noqa: F401  (re-exported: their old home)
 from mmftc.sim.scenario import Scenario
 from mmftc.sim.trajectory import Trajectory
 from mmftc.vehicle.model import ModelParams
@@ -78,27 +78,6 @@ class Drive:
     mu: float
     delta_driver: float
     v_ref: float
-
-
-@dataclass(frozen=True)
-class Sensed:
-    """The true measured quantities (x, v, ax, ay) and what the controller sees (``*_m``:
-    the same with sensor noise, or the same objects when the scenario has no noise; under
-    production sensors the state estimate)."""
-
-    x: np.ndarray
-    v: float
-    ax: float
-    ay: float
-    x_m: np.ndarray
-    v_m: float
-    ax_m: float
-    ay_m: float
-    noisy: bool
-    readings: Readings | None = None
-    """Production sensors: the readings at this instant."""
-    estimate: Estimate | None = None
-    """Production sensors: the state estimator's output."""
 
 
 @dataclass(frozen=True)
@@ -223,76 +202,6 @@ def sense(plant: PlantProtocol, s: np.ndarray, u_act_prev: np.ndarray, mu4: np.n
     return Sensed(x, v, float(ax), float(ay), x_m, float(v_m), float(ax_m), float(ay_m), noisy=True)
 
 
-class Production:
-    """The production sensors and the state estimator over one run (``[sensors] set =
-    "production"``): the sensor model's readings of the plant, then the estimate the controllers
-    read instead of the exact state.  Every controller sees the same readings and the same
-    estimate (the estimator is part of the car, not of a controller)."""
-
-    def __init__(self, scenario: Scenario, plant: PlantProtocol):
-        self.scenario = scenario
-        self._plant = plant
-        self.sensors = scenario.sensors
-        self.mu = scenario.mu_assumed
-        """The friction the estimator and the controllers use."""
-        self.model = SensorModel(self.sensors, scenario.Ts, scenario.spec.sensors.seed)
-        # the estimator is the car's software: it knows the car the controllers are designed on
-        self.estimator = VehicleStateEstimator(scenario.design_vehicle, scenario.Ts, self.sensors, mu=self.mu)
-        names = tuple(plant.state_names)
-        self._iw = [names.index(f"w_{w}") for w in WHEELS] if all(f"w_{w}" in names for w in WHEELS) else None
-        self._iphi = names.index("phi") if "phi" in names else None
-        self._plant_for_kinematics = Plant(scenario.vehicle)
-        self.reset()
-
-    def reset(self) -> None:
-        self.model.reset()
-        self.state = None
-
-    def truth(self, s: np.ndarray, sensed: Sensed, u_act_prev: np.ndarray) -> Truth:
-        """The true signals of every channel at this instant."""
-        if self._iw is not None:
-            w = np.asarray(s, dtype=float)[self._iw]
-        else:   # wheel spin from the slip ratios and the wheels' velocities (the 8DOF plant's kinematics)
-            w = wheel_spin(self._plant_for_kinematics, sensed.x, sensed.v, u_act_prev)
-        phi = float(s[self._iphi]) if self._iphi is not None else 0.0
-        ax, ay = imu_specific_force(sensed.ax, sensed.ay, phi)
-        return Truth(yaw_rate=np.array([sensed.x[1]]), ax=np.array([ax]), ay=np.array([ay]), wheel_speed=w,
-                     steer=np.asarray(u_act_prev[:2], dtype=float), motor_torque=np.asarray(u_act_prev[2:], dtype=float))
-
-    def after_actuation(self, s: np.ndarray, u_act: np.ndarray, mu4: np.ndarray) -> None:
-        """The accelerations just after the new actuator outputs took effect (they jump with the
-        steer): where the accelerometers' signal over the next period starts."""
-        ax, ay = self._plant.accelerations(s, u_act, mu4)
-        phi = float(s[self._iphi]) if self._iphi is not None else 0.0
-        ax, ay = imu_specific_force(ax, ay, phi)
-        self.model.after_actuation({"ax": np.array([ax]), "ay": np.array([ay])})
-
-    def sense(self, t: float, s: np.ndarray, sensed: Sensed, u_act_prev: np.ndarray) -> Sensed:
-        """The readings at t and the estimate from them, as what the controller sees."""
-        readings = self.model.read(t, self.truth(s, sensed, u_act_prev))
-        if self.state is None:
-            self.state = self.estimator.initial_state(readings)
-        est, self.state = self.estimator.step(self.state, readings)
-        return Sensed(sensed.x, sensed.v, sensed.ax, sensed.ay, est.x, est.v, est.ax, est.ay, noisy=True,
-                      readings=readings, estimate=est)
-
-
-def wheel_spin(plant: Plant, x: np.ndarray, v: float, u: np.ndarray) -> np.ndarray:
-    """Each wheel's spin, rad/s, that gives the slip ratios x[4:8] at the velocity (v, beta, gamma)
-    and the steer in u (inverts ``Plant.wheel_kinematics``)."""
-    s = np.zeros(len(plant.state_names))
-    s[IVX] = v
-    s[IVX + 1] = v * math.tan(float(x[0]))
-    s[IGAMMA] = x[1]
-    _, _, c, sn = plant.wheel_kinematics(s, np.asarray(u, dtype=float))
-    b = plant.vehicle.body
-    xw = np.array([b.lf, b.lf, -b.lr, -b.lr])
-    yw = np.array([0.5, -0.5, 0.5, -0.5]) * b.track
-    vl = (v - yw * x[1]) * c + (s[IVX + 1] + xw * x[1]) * sn
-    den = np.maximum(np.abs(vl), plant.config.v_min)
-    return (vl + np.asarray(x[4:8], dtype=float) * den) / b.r
-
-
 def _reference(drive: Drive, sensed: Sensed, mp: ModelParams, scenario: Scenario, cfg: LoopConfig,
                mu: float | None = None) -> np.ndarray:
     """R_r(k) from the driver's steer, the measured speed and the friction the controller is told
@@ -371,6 +280,9 @@ def build_plant(scenario: Scenario, config: LoopConfig | None = None) -> PlantPr
     if spec is not None and spec.fmu is not None:
         from mmftc.sim.fmuplant import FMUPlant
         return FMUPlant.from_scenario(scenario)
+    if spec is not None and spec.plant_kind == "commonroad-mb":
+        from mmftc.vehicle.commonroad import CommonRoadMBPlant
+        return CommonRoadMBPlant(spec.commonroad_vehicle, spec.steer_time_constant or 0.02)
     return Plant(scenario.vehicle, cfg.plant)
 
 
@@ -401,7 +313,9 @@ class ClosedLoop:
         sc = self.scenario
         self.s = self.plant.initial_state(sc.initial_speed)
         self.u_act_prev = np.zeros(6)
-        self.u_act_prev[2:] = speed_hold_torques(sc.initial_speed, sc.target_speed(0.0), sc.vehicle)
+        hold = getattr(self.plant, "speed_hold_torques", None)     # a plant that knows its own (protocol.py)
+        self.u_act_prev[2:] = (hold(sc.initial_speed) if callable(hold)
+                               else speed_hold_torques(sc.initial_speed, sc.target_speed(0.0), sc.vehicle))
         self.u_cmd_prev = np.zeros(6)
         self.delay = DelayLine(sc.delay_steps, self.u_act_prev)
         """The actuation delay (``[actuators]``): what reaches the actuators of each command sent."""
@@ -412,8 +326,9 @@ class ClosedLoop:
         """The production sensors and the state estimator (None: ideal sensors)."""
         self.rows: list[dict[str, float]] = []
         self.k = 0
-        self.reason, self.t_div = "", None
-        self._now = None
+        self.reason = ""
+        self.t_div: float | None = None
+        self._now: tuple[float, Drive, ActuatorFault, int, Sensed, np.ndarray] | None = None
         self.sensed: Sensed | None = None
         """The last ``observe``'s true and measured quantities (and ``ref``, ``true_mode``)."""
         self.ref: np.ndarray | None = None

@@ -89,7 +89,7 @@ def compute_metrics(traj: Trajectory, t_start: float | None = None) -> dict:
     n = len(traj)
     Ts = float(traj.meta.get("Ts", traj["t"][1] - traj["t"][0] if n > 1 else 0.05))
     if n == 0:   # nothing to measure: an empty record, or a window after the end of the run
-        out = {k: None for k in METRIC_KEYS}
+        out: dict = {k: None for k in METRIC_KEYS}
         if t_start is not None:   # a window of a run: the run's verdict
             out["stable"] = bool(not traj.meta.get("diverged", False))
         return out
@@ -101,7 +101,7 @@ def compute_metrics(traj: Trajectory, t_start: float | None = None) -> dict:
     t_lim = float(traj.meta.get("torque_max", 1000.0))
     finite = bool(np.all(np.isfinite(yaw_err)))
 
-    out: dict = {
+    out = {
         "yaw_rate_error_max": float(yaw_err.max()) if n else math.nan,
         "yaw_rate_error_rms": float(np.sqrt(np.mean(yaw_err ** 2))) if n else math.nan,
         "alpha_f_error_max": float(af_err.max()) if n else math.nan,
@@ -214,7 +214,7 @@ def supervisor_interventions(traj: Trajectory) -> int:
     return int(np.sum(np.isfinite(v) & (v != 0.0)))
 
 
-def in_stable_range(traj: Trajectory, metrics: dict | None = None) -> bool:
+def in_stable_range(traj: Trajectory, metrics: dict | None = None) -> bool | None:
     """Stricter than ``stable``: no divergence, max |beta| within the vehicle's sideslip limit
     (the record's ``sideslip_limit``) and no |kappa| ever beyond its stable range.
     ``metrics``: this run's ``compute_metrics``, if already computed."""
@@ -303,7 +303,7 @@ def fault_identification(traj: Trajectory) -> dict:
     from mmftc.faults import fault_kinds, kind_matches
     from mmftc.params import ACTUATORS
 
-    out = {"fault_identified": None, "fault_identification_delay_s": None, "fault_excited": None}
+    out: dict = {"fault_identified": None, "fault_identification_delay_s": None, "fault_excited": None}
     n = len(traj)
     if n == 0 or not all(f"sigma_{a}" in traj for a in ACTUATORS):
         return out
@@ -398,4 +398,5 @@ def sine_with_dwell_criteria(traj: Trajectory, manoeuvre) -> dict:
     lateral = sign * (-np.sin(psi0) * dX + np.cos(psi0) * dY)
     return {"yaw_rate_peak": peak, "yaw_rate_ratio_1_00": r100, "yaw_rate_ratio_1_75": r175,
             "lateral_displacement_1_07": float(lateral),
-            "passes": bool(r100 is not None and r100 <= 0.35 and r175 <= 0.20 and lateral >= 1.83)}
+            "passes": bool(r100 is not None and r175 is not None and r100 <= 0.35 and r175 <= 0.20
+                           and lateral >= 1.83)}

@@ -55,6 +55,8 @@ class Path:
     center: tuple[float, float] | None = None
     """A circle's centre, where the path is one (for the steady-state circle criteria)."""
     radius: float | None = None
+    s: np.ndarray = field(init=False, repr=False)
+    """Cumulative arc length at each point, m (computed from x and y)."""
 
     def __post_init__(self):
         x = np.asarray(self.x, dtype=float)

@@ -33,7 +33,7 @@ class Trajectory:
         self.meta = dict(meta or {})
 
     @classmethod
-    def from_rows(cls, rows: Iterable[Mapping[str, float]], meta: Mapping | None = None) -> "Trajectory":
+    def from_rows(cls, rows: Iterable[Mapping[str, float]], meta: Mapping | None = None) -> Trajectory:
         rows = list(rows)
         names: list[str] = []
         seen = set()
@@ -61,7 +61,7 @@ class Trajectory:
     def names(self) -> list[str]:
         return list(self.columns)
 
-    def where(self, mask) -> "Trajectory":
+    def where(self, mask) -> Trajectory:
         """The rows where ``mask`` is true (same metadata)."""
         mask = np.asarray(mask, dtype=bool)
         return Trajectory({k: v[mask] for k, v in self.columns.items()}, self.meta)
@@ -84,7 +84,7 @@ class Trajectory:
         return path
 
     @classmethod
-    def from_csv(cls, path: str | os.PathLike) -> "Trajectory":
+    def from_csv(cls, path: str | os.PathLike) -> Trajectory:
         """Read a file written by :meth:`to_csv`; a file that is not one, or whose rows do not
         agree with its metadata (a truncated file, a row of the wrong length, a header only),
         is a UserInputError naming the file and the line."""

@@ -31,6 +31,7 @@ import numpy as np
 
 from mmftc._jit import njit
 from mmftc.params import G, MagicFormula, Vehicle
+from mmftc.vehicle.geometry import kinematic_steer_jit, slip_angles_jit
 
 # --- body block ------------------------------------------------------------------------------
 _BODY_FIELDS = ("m", "Iz", "Ix", "lf", "lr", "track", "h", "r", "J", "m_unsprung", "h_rc",
@@ -287,15 +288,15 @@ def linearise(p, x, v, ax, ay, mu, Ts, use_imu, secant, ref, Phi_out, Bxi_out, g
     Phi_out[:, :] = Phi
     Bxi_out[:, :] = Bxi
     g_out[:] = G0 @ c
-    steer_out[0] = x[0] + x[2] + lf * x[1] / v
-    steer_out[1] = (x[0] + x[3] - lr * x[1] / v) * rear
+    d_f, d_r = kinematic_steer_jit(x[0], x[1], x[2], x[3], v, lf, lr)     # geometry.kinematic_steer
+    steer_out[0] = d_f
+    steer_out[1] = d_r * rear
     for i in range(8):
         xi0_out[i] = x[i]
         xiref_out[i] = ref[i]
     xi0_out[2] -= steer_out[0]
     xi0_out[3] -= steer_out[1]
-    xiref_out[2] = -ref[0] - lf * ref[1] / v
-    xiref_out[3] = -ref[0] + lr * ref[1] / v
+    xiref_out[2], xiref_out[3] = slip_angles_jit(ref[0], ref[1], v, lf, lr, 0.0, 0.0)   # steer-free
 
 
 # --- the reference model's slip-angle inversion (reference.axle_slip_angle) ------------------

@@ -36,6 +36,7 @@ from scipy.linalg import expm
 from mmftc._jit import use_compiled
 from mmftc.params import G, Vehicle
 from mmftc.vehicle import kernels
+from mmftc.vehicle.geometry import kinematic_steer as _steer_of_slip_angles
 from mmftc.vehicle.tyre import secant_stiffness, slip_stiffness
 
 N_X = 8
@@ -270,9 +271,10 @@ def kinematic_steer(x, v, mp: ModelParams):
     x = np.asarray(x, dtype=float)
     v = float(_speed(v, mp))
     out = np.zeros(x.shape[:-1] + (N_U,))
-    out[..., 0] = x[..., 0] + x[..., 2] + mp.lf * x[..., 1] / v
+    d_f, d_r = _steer_of_slip_angles(x[..., 0], x[..., 1], x[..., 2], x[..., 3], v, mp.lf, mp.lr)
+    out[..., 0] = d_f
     if mp.rear_steer:
-        out[..., 1] = x[..., 0] + x[..., 3] - mp.lr * x[..., 1] / v
+        out[..., 1] = d_r
     return out
 
 

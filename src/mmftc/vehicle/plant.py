@@ -33,6 +33,7 @@ import numpy as np
 
 from mmftc._jit import use_compiled
 from mmftc.params import G, ROLLING_RESISTANCE_SPEED, Vehicle, VehicleParams
+from mmftc.vehicle.geometry import wheel_positions
 from mmftc.vehicle.tyre import combined_forces, slip_stiffness
 
 PLANT_STATE_NAMES: tuple[str, ...] = (
@@ -70,9 +71,11 @@ class PlantConfig:
         if not (math.isfinite(self.v_min) and self.v_min > 0):
             raise ValueError(f"PlantConfig.v_min = {self.v_min!r} is not allowed: must be > 0")
         if not (0 < self.stability_margin <= 2.78):
-            raise ValueError(f"PlantConfig.stability_margin = {self.stability_margin!r} is not allowed: must be in (0, 2.78]")
+            raise ValueError(f"PlantConfig.stability_margin = {self.stability_margin!r} is not allowed: "
+                             "must be in (0, 2.78]")
         if not (isinstance(self.max_substeps, int) and self.max_substeps >= self.substeps):
-            raise ValueError(f"PlantConfig.max_substeps = {self.max_substeps!r} is not allowed: must be an integer >= substeps")
+            raise ValueError(f"PlantConfig.max_substeps = {self.max_substeps!r} is not allowed: "
+                             "must be an integer >= substeps")
 
 
 def wheel_loads(ax, ay, roll_moment, body: VehicleParams):
@@ -128,8 +131,7 @@ class Plant:
         self.vehicle = vehicle
         self.config = config or PlantConfig()
         b = vehicle.body
-        self._xw = np.array([b.lf, b.lf, -b.lr, -b.lr])
-        self._yw = np.array([0.5, -0.5, 0.5, -0.5]) * b.track
+        self._xw, self._yw = wheel_positions(b)
         self._fz_static = np.array(b.static_loads())
         ms, hs = b.m_sprung, b.h_s
         self._det = b.m * b.Ix - (ms * hs) ** 2

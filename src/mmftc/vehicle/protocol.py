@@ -45,9 +45,10 @@ through ``measure`` the slip angles at the steer it has at that instant, which i
 tyres feel; the loop's ``u_prev`` is then only what was asked.  For a car without a rear steer
 the scenario's layout is ``front-steer-only``: the controllers' model has no rear-steer column
 and the actuator limits hold ``delta_r`` at 0, so the plant is never asked for one.  The loop
-starts a run with the actuators at the speed-holding torques of the scenario's ``[vehicle]`` car
-(``vehicle.reference.speed_hold_torques``); a plant whose resistances differ from that car's
-starts with torques that do not hold its speed exactly.
+starts a run with the actuators at the plant's own speed-holding torques where it has the optional
+method ``speed_hold_torques(speed) -> (4,)`` (the CommonRoad adapter finds them for its model),
+else at those of the scenario's ``[vehicle]`` car (``vehicle.reference.speed_hold_torques``), which
+do not hold a plant of other resistances exactly.
 """
 
 from __future__ import annotations
@@ -101,6 +102,7 @@ def check_plant(plant) -> None:
     if missing:
         raise TypeError(f"{type(plant).__name__} is not a plant: it lacks {', '.join(missing)} "
                         "(see mmftc.vehicle.protocol.PlantProtocol)")
+    assert names is not None        # else "state_names" is in missing, raised above
     if tuple(names[:6]) != KINEMATIC_STATE_NAMES:
         raise TypeError(f"{type(plant).__name__}.state_names must begin with "
                         f"{', '.join(KINEMATIC_STATE_NAMES)} (got {', '.join(map(str, names[:6]))})")

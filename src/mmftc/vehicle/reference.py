@@ -55,12 +55,14 @@ class ReferenceConfig:
 
     def __post_init__(self) -> None:
         if not (0.0 < self.friction_margin <= 1.0):
-            raise ValueError(f"ReferenceConfig.friction_margin = {self.friction_margin!r} is not allowed: must be in (0, 1]")
+            raise ValueError(f"ReferenceConfig.friction_margin = {self.friction_margin!r} is not allowed: "
+                             "must be in (0, 1]")
         if self.sideslip not in ("bicycle", "zero", "friction"):
             raise ValueError(f"ReferenceConfig.sideslip = {self.sideslip!r} is not allowed: must be 'bicycle', "
                              "'zero' or 'friction'")
         if self.slip_angles not in ("tyre", "linear"):
-            raise ValueError(f"ReferenceConfig.slip_angles = {self.slip_angles!r} is not allowed: must be 'tyre' or 'linear'")
+            raise ValueError(f"ReferenceConfig.slip_angles = {self.slip_angles!r} is not allowed: "
+                             "must be 'tyre' or 'linear'")
         if not (self.speed_gain >= 0.0):
             raise ValueError(f"ReferenceConfig.speed_gain = {self.speed_gain!r} is not allowed: must be >= 0")
 
