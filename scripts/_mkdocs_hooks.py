@@ -151,3 +151,14 @@ def on_files(files, config):
     for m in modules:
         files.append(File.generated(config, f"api/{m}.md", content=_page(m)))
     return files
+
+
+_ROLE = re.compile(r":(?:func|class|meth|data|mod|attr|obj|exc):(<code>)")
+_LITERAL_MARK = re.compile(r"(\S)::(\s*</p>)")
+
+
+def on_page_content(html, page, config, files):
+    """The docstrings' reStructuredText left as it reads in a terminal (``help()``): a role such
+    as ``:func:`name``` renders as the code ``name``, and a paragraph's closing ``::`` (a literal
+    block follows) as ``:``."""
+    return _LITERAL_MARK.sub(r"\1:\2", _ROLE.sub(r"\1", html))
