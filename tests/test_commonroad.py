@@ -248,12 +248,28 @@ def test_commonroad_step_20_runs(step_runs, name):
     assert m["yaw_rate_steady_error"] is not None and m["yaw_rate_steady_error"] < 0.2
 
 
-@pytest.mark.xfail(reason="issue 27: the LQ objective shares a steady yaw-rate error out with the design "
-                          "car's other reference states (measured 0.11 mmftcs, 0.13 mpc); needs the "
-                          "controllers' yaw-rate offset-free tracking", strict=False)
-@pytest.mark.parametrize("name", ["mpc", "mmftcs"])
-def test_commonroad_step_20_steady_yaw_rate_error_target(step_runs, name):
-    assert step_runs[name][0]["yaw_rate_steady_error"] < 0.02
+def test_commonroad_step_20_mpc_tracks_the_yaw_rate_without_steady_error(step_runs):
+    """With the design car's slip targets de-weighted on a foreign plant (``sim.build``'s
+    FOREIGN_SLIP_TARGET_WEIGHT, implied by the scenario), the single MPC's steady yaw-rate error on
+    CommonRoad's BMW is 0.3 % of the reference (0.131 with the paper's weights)."""
+    assert step_runs["mpc"][0]["yaw_rate_steady_error"] < 0.02
+
+
+@pytest.mark.xfail(reason="issue 27: mmftcs reads the plant's missing drag as the right motors stuck "
+                          "(false_detection_share 0.975), which freezes its disturbance estimate: 0.0218",
+                   strict=True)
+def test_commonroad_step_20_mmftcs_steady_yaw_rate_error_target(step_runs):
+    assert step_runs["mmftcs"][0]["yaw_rate_steady_error"] < 0.02
+
+
+def test_a_foreign_plant_implies_the_slip_target_weight_and_mmftcs_own_plant_does_not():
+    from mmftc.sim.build import FOREIGN_SLIP_TARGET_WEIGHT, controller_for, scenario_params
+    cr, own = load_scenario("commonroad-step-20"), load_scenario("step-steer-20")
+    assert scenario_params("mpc", cr) == {"slip_target_weight": FOREIGN_SLIP_TARGET_WEIGHT}
+    assert scenario_params("mpc", own) == {} and scenario_params("passive", cr) == {}
+    c = controller_for("mpc", cr)
+    assert c.bank.config.mpc.slip_target_weight == FOREIGN_SLIP_TARGET_WEIGHT
+    assert controller_for("mpc", cr, slip_target_weight=1.0).bank.config.mpc.slip_target_weight == 1.0
 
 
 def test_commonroad_sine_20_runs():
@@ -271,7 +287,8 @@ def test_every_schema_name_is_importable_from_mmftc_sim_scenario():
     import mmftc.sim.scenario as scenario
     import mmftc.sim.schema as schema
     import ast
-    tree = ast.parse(open(schema.__file__).read())
+    with open(schema.__file__) as f:
+        tree = ast.parse(f.read())
     names = set()
     for node in tree.body:       # every name the schema module defines at its top level
         if isinstance(node, (ast.ClassDef, ast.FunctionDef)):

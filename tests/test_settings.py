@@ -82,3 +82,14 @@ def test_each_recognizer_setting_reaches_its_recognizer():
             value = _other(p)
             got = _recognizer(rec, {name: value}, veh)
             assert find(got, attr) == value, (rec, name)
+
+
+def test_the_target_weights_scale_only_their_states():
+    import numpy as np
+
+    from mmftc.control.lqr_mpc import MPCConfig
+    base = MPCConfig().weights(np.ones(6))
+    w = MPCConfig(slip_target_weight=0.01, sideslip_target_weight=0.5).weights(np.ones(6))
+    np.testing.assert_allclose(w, base * np.array([0.5, 1.0] + [0.01] * 6), rtol=1e-15)
+    with pytest.raises(ValueError, match="slip_target_weight = -1"):
+        MPCConfig(slip_target_weight=-1.0)

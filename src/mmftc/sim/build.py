@@ -2,9 +2,17 @@
 
 ``controller_for(name, scenario, **params)`` is ``make_controller`` on the car the controllers are
 designed on and the scenario's Ts, with the settings the scenario implies and the user did not
-give: today the actuation delay (``[actuators] delay_steps``), which every LQR-MPC compensates
-(``MPCConfig.delay_steps``) when it knows it.  A controller given another delay on purpose keeps
-it; the run's metadata then says ``delay_mismatch`` (``loop._delay_meta``).
+give:
+
+- the actuation delay (``[actuators] delay_steps``), which every LQR-MPC compensates
+  (``MPCConfig.delay_steps``) when it knows it.  A controller given another delay on purpose keeps
+  it; the run's metadata then says ``delay_mismatch`` (``loop._delay_meta``);
+- on a plant that is not of the model's family (:func:`plant_is_model`: CommonRoad's cars),
+  ``slip_target_weight`` =
+  :data:`FOREIGN_SLIP_TARGET_WEIGHT`: the reference's slip angles and slip ratios are the design
+  car's, and following them on another car costs a steady yaw-rate error (docs/controllers.md,
+  "A plant that is not the model", has the measurements behind the value and why mmftc's own
+  plant keeps the paper's weights).
 """
 
 from __future__ import annotations
@@ -13,18 +21,33 @@ from mmftc.control.registry import controller_params, make_controller
 from mmftc.sim.scenario import Scenario
 
 _DELAY_PARAMS = ("delay_steps", "steer_delay_steps", "motor_delay_steps")
+FOREIGN_SLIP_TARGET_WEIGHT = 0.01
+"""``slip_target_weight`` of a controller on a plant that is not the model (chosen on
+``commonroad-step-20`` and ``campaigns/mismatch.toml``; docs/controllers.md)."""
+
+
+def plant_is_model(scenario: Scenario) -> bool:
+    """Whether the plant is of the controllers' model family: mmftc's 8DOF plant, on any preset
+    (the same equations; other parameters are what offset-free tracking absorbs: under 0.3 % of
+    steady yaw-rate error across the presets), or an FMU, which mmftc cannot see into (the user
+    decides).  Not CommonRoad's multi-body cars: another model of other cars."""
+    spec = scenario.spec.plant
+    return (spec is None or spec.plant_kind != "commonroad-mb")
 
 
 def scenario_params(name: str, scenario: Scenario) -> dict:
     """The parameters of controller ``name`` that match ``scenario`` (only those it has)."""
     have = {p.name for p in controller_params(name)}
+    out: dict = {}
+    if "slip_target_weight" in have and not plant_is_model(scenario):
+        out["slip_target_weight"] = FOREIGN_SLIP_TARGET_WEIGHT
     if not set(_DELAY_PARAMS) <= have:
-        return {}
+        return out
     d = scenario.delay_steps
     steer, motor = d[0], d[2]
     if steer == motor:
-        return {"delay_steps": steer} if steer else {}
-    return {"delay_steps": max(steer, motor), "steer_delay_steps": steer, "motor_delay_steps": motor}
+        return {**out, "delay_steps": steer} if steer else out
+    return {**out, "delay_steps": max(steer, motor), "steer_delay_steps": steer, "motor_delay_steps": motor}
 
 
 def controller_for(name: str, scenario: Scenario, **params):
@@ -33,5 +56,5 @@ def controller_for(name: str, scenario: Scenario, **params):
     three of the scenario's."""
     implied = scenario_params(name, scenario)
     if any(k in params for k in _DELAY_PARAMS):
-        implied = {}
+        implied = {k: v for k, v in implied.items() if k not in _DELAY_PARAMS}
     return make_controller(name, scenario.design_vehicle, scenario.Ts, **{**implied, **params})
