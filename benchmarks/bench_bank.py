@@ -81,7 +81,8 @@ def main():
     m = step_model(np.zeros(8), 20.0, mp, sc.Ts)
     res["riccati_design_us"] = _median_us(
         lambda: design_lqr(m, np.ones(6), bank.scaling, mp, bank.config.mpc), max(a.repeat // 5, 20))
-    res["machine"] = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"
+    res["machine"] = (f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+                      f"Python {platform.python_version()}")
     for k_, v in res.items():
         print(f"{k_:<22} {v:.1f}" if isinstance(v, float) else f"{k_:<22} {v}")
     if a.json:

@@ -17,9 +17,10 @@ violates a constraint, the samples with any, the bank's solve (all eight modes) 
 and on the others, in the running loop.  Then, where the limits bind, each method's active-set
 solve warm (the riccati path from the mode's last active set, ``active_set_warm_start``; DAQP
 from its persistent workspace's last working set, as used) against cold (the riccati path from
-the unconstrained optimum, as used; DAQP a new ``daqp.Model`` each call).  One BLAS thread; medians over the run's samples; each
-configuration is run ``--repeat`` times, interleaved with the others, and the smallest of its
-medians is kept (on a shared machine a run can be disturbed as a whole).
+the unconstrained optimum, as used; DAQP a new ``daqp.Model`` each call).  One BLAS thread;
+medians over the run's samples; each configuration is run ``--repeat`` times, interleaved with
+the others, and the smallest of its medians is kept (on a shared machine a run can be disturbed
+as a whole).
 """
 
 import os
@@ -58,7 +59,8 @@ def qp_kernels(horizons=(1, 2, 3, 5, 10, 20), repeat=200):
                     b.solve(ctx, MODES, dh, mags)
                     if b.binding.any():
                         raise AssertionError("a limit binds on the benchmark state")
-                    row[m][name].append(_median_us(lambda: b.solve(ctx, MODES, dh, mags), max(repeat // (h + 1), 10)))
+                    row[m][name].append(_median_us(lambda b=b, ctx=ctx, mags=mags: b.solve(ctx, MODES, dh, mags),
+                                                   max(repeat // (h + 1), 10)))
         out[str(h)] = {m: {k: float(np.median(v)) for k, v in d.items()} for m, d in row.items()}
         print(f"bank solve, nothing binding, N={h:<3d} " + "; ".join(
             f"{m}: {d['own_sigma']:.1f} us (own sigma), {d['distinct_sigma']:.1f} us (8 sigma)"

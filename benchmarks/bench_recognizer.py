@@ -22,5 +22,6 @@ if __name__ == "__main__":
     ap.add_argument("--json", default=None)
     a = ap.parse_args()
     m = machine()
-    print_results({**recognizer_vs_skfuzzy(a.n), "machine": f"{m['processor']}, {m['cores']} cores, Python {m['python']}"},
+    print_results({**recognizer_vs_skfuzzy(a.n),
+                   "machine": f"{m['processor']}, {m['cores']} cores, Python {m['python']}"},
                   a.json)

@@ -125,7 +125,8 @@ def main() -> None:
                            "spins": spins, "returns": r.tolist()}
             print(f"  {name:<20} mean {r.mean():8.3f}  median {np.median(r):8.3f}  worst {r.min():8.2f}  "
                   f"spins {spins}", flush=True)
-        better = int(np.sum(np.array(final["PPO residual on mpc"]["returns"]) > np.array(final["mpc alone"]["returns"])))
+        better = int(np.sum(np.array(final["PPO residual on mpc"]["returns"])
+                            > np.array(final["mpc alone"]["returns"])))
         print(f"  PPO residual better than mpc alone on {better} of {len(every)}")
 
     out = Path(args.out)

@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
-"""Where a controller's fault cost is above a share of the MPC's, by fault kind and actuator group.
+r"""Where a controller's fault cost is above a share of the MPC's, by fault kind and actuator group.
 
-    .venv/bin/python scripts/fault_cost_breakdown.py docs/results/campaigns/faults-offnominal/results.parquet [--share 0.7]
+    .venv/bin/python scripts/fault_cost_breakdown.py \
+        docs/results/campaigns/faults-offnominal/results.parquet [--share 0.7]
 
 Pairs every run with `mpc`'s on the same scenario (as the campaign summary's
 fault_cost_ratio_vs_mpc does), keeps the scenarios where mpc's own cost exceeds 1e-3 rad/s and

@@ -26,8 +26,10 @@ OPTIONS = [  # (label, controller name or builder, settings)
     ("mmftcs (the residual recognizer with estimated magnitudes; reference)", "mmftcs", {}),
     ("mmftcs-fuzzy-tracking (the paper's features)", "mmftcs-fuzzy-tracking", {}),
     # the recognizer's theta -> lambda alone: the MMFTCS's own sharpening off (weight_power 1)
-    ("mmftcs-fuzzy, eq. (10) as written, weight_power 1", "mmftcs-fuzzy", {"fuzzy_weighting": "eq10", "weight_power": 1.0}),
-    ("mmftcs-fuzzy, threshold 0.5, weight_power 1", "mmftcs-fuzzy", {"fuzzy_weighting": "threshold", "weight_power": 1.0}),
+    ("mmftcs-fuzzy, eq. (10) as written, weight_power 1", "mmftcs-fuzzy",
+     {"fuzzy_weighting": "eq10", "weight_power": 1.0}),
+    ("mmftcs-fuzzy, threshold 0.5, weight_power 1", "mmftcs-fuzzy",
+     {"fuzzy_weighting": "threshold", "weight_power": 1.0}),
     ("mmftcs-fuzzy, power 4, weight_power 1", "mmftcs-fuzzy", {"fuzzy_weighting": "power", "weight_power": 1.0}),
     ("mmftcs-fuzzy, floor, weight_power 1", "mmftcs-fuzzy", {"weight_power": 1.0}),
     # with the MMFTCS's sharpening (weight_power 2, its default)
@@ -98,7 +100,8 @@ def main() -> str:
         true = np.asarray(traj["true_mode"]).astype(int)
         for m in np.unique(true):
             k = true == m
-            lines.append(f"| {s} | {m} | {int(k.sum())} | " + " | ".join(f"{v:.3f}" for v in lam[k].mean(axis=0)) + " |")
+            lines.append(f"| {s} | {m} | {int(k.sum())} | "
+                         + " | ".join(f"{v:.3f}" for v in lam[k].mean(axis=0)) + " |")
             print(lines[-1], flush=True)
     return "\n".join(lines) + "\n"
 

@@ -73,11 +73,12 @@ def main() -> str:
               "|" + " --- |" * 7]
     for s in SIGMAS:
         cells = [f"{s:g}"]
-        for t, sc in tests.items():
+        for sc in tests.values():
             tr = simulate(sc, _hard_switch(sc, s))
             m = compute_metrics(tr)
             st = compute_metrics(tr.where(settled_mask(tr, sc.faults.modes.switch_times)))
-            cells += [f"{m['alpha_f_error_max']:.4f}", f"{m['yaw_rate_error_rms']:.4f}", f"{st['yaw_rate_error_max']:.4f}"]
+            cells += [f"{m['alpha_f_error_max']:.4f}", f"{m['yaw_rate_error_rms']:.4f}",
+                      f"{st['yaw_rate_error_max']:.4f}"]
         lines.append("| " + " | ".join(cells) + " |")
         print(lines[-1], flush=True)
     return "\n".join(lines) + "\n"

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -27,6 +28,9 @@ from mmftc.params import Vehicle
 from mmftc.vehicle import kernels
 from mmftc.vehicle.model import ModelParams, kinematic_steer, steer_map
 from mmftc.vehicle.plant import quasi_static_loads
+
+if TYPE_CHECKING:     # imported where used (ControllerBank.__init__), for the compiled path
+    from mmftc.control import fastqp, riccati
 
 
 QP_METHODS = ("auto", "condensed", "riccati")
@@ -136,13 +140,13 @@ class ControllerBank:
         self._compiled = use_compiled(self.config.compiled)
         from mmftc.control import fastqp, riccati
         self._fast = fastqp if self._compiled else None
-        self._fast_ws: dict[int, object] = {}
+        self._fast_ws: dict[int, fastqp.BankWorkspace] = {}
         self.qp_method = riccati.resolve_method(self.config.qp_method, self.config.mpc.horizon)
         """The compiled path's QP method for this horizon: 'condensed' or 'riccati'."""
         self._ric = riccati if self._compiled and self.qp_method == "riccati" else None
-        self._ric_ws: dict[int, object] = {}
+        self._ric_ws: dict[int, riccati.RiccatiWorkspace] = {}
         self._warm: dict[int, np.ndarray] = {}
-        self._last_feas = None
+        self._last_feas: np.ndarray | None = None
         self.warm_start = bool(self.config.active_set_warm_start)
         """Start each mode's active-set solve from its last active set (a cache: the same optimum)."""
         self._fast_stack: dict[tuple, tuple] = {}
@@ -172,6 +176,7 @@ class ControllerBank:
         """The mode's LQR at grid speed nearest v (cached); ``sigma``: design for these
         effectivenesses instead of the mode's own (rounded to ``SIGMA_STEP`` for the cache)."""
         v_grid = self.grid_speed(v)
+        key: tuple[int | tuple[float, ...], float, float]       # (the mode or its sigma, v, mu)
         if sigma is None:
             key = (mode, v_grid, round(mu, 3))
             sig = self.controllers[mode].sigma
@@ -367,12 +372,14 @@ class ControllerBank:
         """Every given mode's condensed QP and its unconstrained optimum, in one compiled call
         (``QW`` (M, 8): each mode's tracking weights, ``MPCConfig.weights``)."""
         cfg = self.config.mpc
+        fast = self._fast
+        assert fast is not None                 # the compiled path only (solve() checked)
         ws = self._fast_ws.get(len(SIG))
         if ws is None:
-            ws = self._fast_ws[len(SIG)] = self._fast.BankWorkspace(len(SIG), cfg.horizon, cfg.soft_constraints)
+            ws = self._fast_ws[len(SIG)] = fast.BankWorkspace(len(SIG), cfg.horizon, cfg.soft_constraints)
         m = ctx.model
-        self._fast.predict_into(m.Phi, m.B_xi, m.g, ctx.xi0, ws.Ew, ws.e0, ws.Tw, ws.t0, self.shared.s_rear)
-        self._fast.assemble_all(ws.pred, self.qp_sample(ctx), self.shared, QPModes(SIG, DH, PP, QW), ws.out)
+        fast.predict_into(m.Phi, m.B_xi, m.g, ctx.xi0, ws.Ew, ws.e0, ws.Tw, ws.t0, self.shared.s_rear)
+        fast.assemble_all(ws.pred, self.qp_sample(ctx), self.shared, QPModes(SIG, DH, PP, QW), ws.out)
         return ws
 
     def qp_sample(self, ctx: StepContext) -> QPSample:
@@ -408,9 +415,11 @@ class ControllerBank:
         violates a constraint, the dual active-set method on the same factors; where that does not
         finish (it reports why), the condensed QP and DAQP."""
         cfg = self.config.mpc
+        ric = self._ric
+        assert ric is not None                  # the compiled riccati path only (_solve_compiled checked)
         rws = self._ric_ws.get(len(modes))
         if rws is None:
-            rws = self._ric_ws[len(modes)] = self._ric.RiccatiWorkspace(len(modes), cfg.horizon)
+            rws = self._ric_ws[len(modes)] = ric.RiccatiWorkspace(len(modes), cfg.horizon)
         shared = self.shared
         soft = shared.soft
         sample = self.qp_sample(ctx)
@@ -421,7 +430,7 @@ class ControllerBank:
         # optimum leaves them goes to the condensed QP (the same problem, every row)
         body = np.zeros(len(modes), dtype=np.bool_)
         if soft:
-            self._ric.body_violations(rws.YO, float(lims[0]), float(lims[1]), body)
+            ric.body_violations(rws.YO, float(lims[0]), float(lims[1]), body)
         feas_all = rws.FEAS & ~body
         self._last_feas = feas_all
         su = shared.u_scale

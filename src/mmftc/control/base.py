@@ -113,7 +113,8 @@ class Observation:
             for name, value, shape, lo_open in (("mu_wheels", self.mu_wheels, (4,), True),
                                                 ("x_noise_std", self.x_noise_std, (8,), False),
                                                 ("noise_scale", self.noise_scale, (2,), False)):
-                if value is not None and not _within(value, shape, *OBSERVATION_LIMITS[name], lo_open):
+                lo, hi = OBSERVATION_LIMITS[name]
+                if value is not None and not _within(value, shape, lo, hi, lo_open):
                     bad.append(name)
                     if first:
                         return bad

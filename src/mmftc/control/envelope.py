@@ -48,7 +48,8 @@ def _check(name: str, value, lo: float, hi: float, lo_open: bool = True) -> None
     ok = ok and (value > lo if lo_open else value >= lo) and value <= hi
     if not ok:
         lo_s = f"> {lo:g}" if lo_open else f">= {lo:g}"
-        raise ValueError(f"EnvelopeConfig.{name} = {value!r} is not allowed: must be a finite number {lo_s} and <= {hi:g}")
+        raise ValueError(f"EnvelopeConfig.{name} = {value!r} is not allowed: "
+                         f"must be a finite number {lo_s} and <= {hi:g}")
 
 
 @dataclass(frozen=True)

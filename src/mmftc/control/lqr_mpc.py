@@ -111,6 +111,15 @@ class MPCConfig:
     following them in a transient with the paper's weights rotates the car past the yaw rate asked
     for (docs/safety.md, "The slip targets on a slippery road").  0: the paper's weights on every
     road; at mu = 1 the paper's weights either way."""
+    sideslip_target_weight: float = 1.0
+    """Factor on the tracking weight of the sideslip beta (after ``slip_weight_mu_power``).  The
+    reference's beta_r is the design car's steady-state sideslip; on a car that is not the model
+    (a foreign plant, another preset) it is not consistent with the yaw rate asked for, and
+    following both shares the error out (docs/controllers.md, "A plant that is not the model").
+    1: the paper's weights."""
+    slip_target_weight: float = 1.0
+    """The same factor on the slip angles alpha_f, alpha_r and the slip ratios kappa (their targets
+    are the design car's too).  1: the paper's weights."""
     delay_steps: tuple[int, ...] = (0, 0, 0, 0, 0, 0)
     """The actuation delay each actuator's command meets, control periods (``[actuators]
     delay_steps`` of a scenario; docs/controllers.md, "Actuation delay").  The commands already
@@ -138,7 +147,8 @@ class MPCConfig:
         if not isinstance(self.envelope, EnvelopeConfig):
             raise ValueError(f"MPCConfig.envelope = {self.envelope!r} is not allowed: must be an EnvelopeConfig")
         if not (0.0 <= self.stuck_steer_sigma <= 1.0):
-            raise ValueError(f"MPCConfig.stuck_steer_sigma = {self.stuck_steer_sigma!r} is not allowed: must be in [0, 1]")
+            raise ValueError(f"MPCConfig.stuck_steer_sigma = {self.stuck_steer_sigma!r} is not allowed: "
+                             "must be in [0, 1]")
         if not (math.isfinite(self.slip_weight_mu_power) and 0.0 <= self.slip_weight_mu_power <= 10.0):
             raise ValueError(f"MPCConfig.slip_weight_mu_power = {self.slip_weight_mu_power!r} is not allowed: "
                              "must be in [0, 10]")
@@ -147,6 +157,10 @@ class MPCConfig:
                 or not all(isinstance(x, int) and not isinstance(x, bool) and 0 <= x <= MAX_DELAY_STEPS for x in d)):
             raise ValueError(f"MPCConfig.delay_steps = {d!r} is not allowed: must be 6 integers in "
                              f"0..{MAX_DELAY_STEPS} (control periods, one per actuator)")
+        for n in ("sideslip_target_weight", "slip_target_weight"):
+            v = getattr(self, n)
+            if not (math.isfinite(v) and 0.0 <= v <= 1e3):
+                raise ValueError(f"MPCConfig.{n} = {v!r} is not allowed: must be in [0, 1000] (1: the paper's weights)")
         for n in ("slack_quadratic", "slack_linear", "speed_step", "min_sigma"):
             v = getattr(self, n)
             if not (math.isfinite(v) and v > 0):
@@ -177,6 +191,10 @@ class MPCConfig:
         W[lost, 1] *= self.stuck_steer_yaw
         if self.slip_weight_mu_power > 0.0 and mu < 1.0:
             W[:, [0, 2, 3]] *= max(float(mu), 1e-3) ** self.slip_weight_mu_power
+        if self.sideslip_target_weight != 1.0:
+            W[:, 0] *= self.sideslip_target_weight
+        if self.slip_target_weight != 1.0:
+            W[:, 2:] *= self.slip_target_weight
         return W
 
     @property
@@ -341,7 +359,7 @@ def predict_free(model: StepModel, xi0, rho: int, S=S_STEER) -> Prediction:
 class _Workspace:
     """Solver memory of one controller (DAQP model); not part of the control law's state."""
 
-    model: object = None
+    model: daqp.Model | None = None
     shape: tuple = ()
 
 
@@ -382,7 +400,7 @@ class LQRMPC:
         return self.problem.offset(delta_hat)
 
     def solve(self, model: StepModel, design: LQRDesign, xi0, ref, xi_ref, steer_now, delta_hat,
-              prediction: "Prediction | None" = None, magnitudes=None, lims=None, mu: float = 1.0,
+              prediction: Prediction | None = None, magnitudes=None, lims=None, mu: float = 1.0,
               umax=None) -> MPCResult:
         """One QP.  ``xi0``: the measured state in steer-free coordinates; ``ref``: R_r, one (8)
         for the whole horizon or one per predicted sample k+1..k+rho (rho, 8); ``xi_ref``: the

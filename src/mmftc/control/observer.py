@@ -2,8 +2,8 @@
 
 The model predicts each output from the state one sample earlier and the input
 the actuators were asked for; a stuck fault shows as a persistent error between
-that prediction and the measurement.  Over the last ``horizon`` samples the observer finds the delivered input ``u_obs = u_d + Delta_u``
-that explains the measurements best,
+that prediction and the measurement.  Over the last ``horizon`` samples the observer finds the
+delivered input ``u_obs = u_d + Delta_u`` that explains the measurements best,
 
     min_{Delta_u}  sum_i || y(i+1) - y_hat(i+1 | x(i), u_d(i) + Delta_u) ||^2_S      (eqs. 19-20)
 

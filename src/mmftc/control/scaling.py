@@ -36,7 +36,7 @@ class Scaling:
                     raise ValueError(f"Scaling.{name}[{i}] = {s!r} is not allowed: must be > 0")
 
     @classmethod
-    def for_vehicle(cls, vehicle: Vehicle, yaw_rate: float = 0.5) -> "Scaling":
+    def for_vehicle(cls, vehicle: Vehicle, yaw_rate: float = 0.5) -> Scaling:
         st, lim = vehicle.stability, vehicle.limits
         x = (st.sideslip, yaw_rate, st.slip_angle_front, st.slip_angle_rear) + (st.slip_ratio,) * 4
         t = lim.torque_max          # (steer_rear_max, not u_max: an absent rear steer still has a scale)

@@ -25,8 +25,9 @@ p90 from 0.57 to 0.90 of mpc's (docs/safety.md).  Per sample:
    envelope goes out, ``u_n + theta (u_m - u_n)`` with the largest such theta (exact: the
    prediction is affine in the command);
 4. neither predicts inside: u_m goes out if it leaves the envelope no more than u_n (to the
-   tolerance: two nearly equal commands do not flap); otherwise, the command that leaves it least on the segment (an 11-point search), counted
-   as a fallback (while it recovers, the search stops at the share the recovery allows).
+   tolerance: two nearly equal commands do not flap); otherwise, the command that leaves it least
+   on the segment (an 11-point search), counted as a fallback (while it recovers, the search stops
+   at the share the recovery allows).
 
 After an intervention u_m's share theta rises back to 1 over ``recovery_s`` (the simplex
 architecture's dwell in the safety controller: a command the one-horizon prediction misjudged does

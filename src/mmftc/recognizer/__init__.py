@@ -6,9 +6,9 @@ from mmftc.recognizer.recognizer import FuzzyRecognizer, Recognition, Recognizer
 from mmftc.recognizer.estimator import EstimatorConfig, FaultEstimator
 from mmftc.recognizer.residual import EstimatingConfig, EstimatingRecognizer, ResidualConfig, ResidualRecognizer
 
-__all__ = ["FuzzyRecognizer", "ResidualFuzzyRecognizer", "ResidualFeatureConfig", "ResidualFeatures", "Recognition", "Recognizer", "Residual", "ResidualConfig", "ResidualRecognizer",
-           "EstimatingConfig", "EstimatingRecognizer", "EstimatorConfig", "FaultEstimator",
-           "make_recognizer"]
+__all__ = ["FuzzyRecognizer", "ResidualFuzzyRecognizer", "ResidualFeatureConfig", "ResidualFeatures", "Recognition",
+           "Recognizer", "Residual", "ResidualConfig", "ResidualRecognizer", "EstimatingConfig", "EstimatingRecognizer",
+           "EstimatorConfig", "FaultEstimator", "make_recognizer"]
 
 
 def make_recognizer(kind: str, actuated=None, **settings) -> Recognizer:
@@ -26,7 +26,8 @@ def make_recognizer(kind: str, actuated=None, **settings) -> Recognizer:
     if kind == "residual":
         return ResidualRecognizer(ResidualConfig(**settings), actuated=actuated)
     if kind == "estimating":
-        own = {k: settings.pop(k) for k in ("fault_prior", "quality_power", "held_min") if k in settings}
-        return EstimatingRecognizer(EstimatingConfig(estimator=EstimatorConfig(**settings), **own),
+        mine = {k: settings.pop(k) for k in ("fault_prior", "quality_power", "held_min") if k in settings}
+        return EstimatingRecognizer(EstimatingConfig(estimator=EstimatorConfig(**settings), **mine),
                                     actuated=actuated)
-    raise ValueError(f"recognizer = {kind!r} is not allowed: must be 'estimating', 'residual', 'fuzzy' or 'fuzzy-tracking'")
+    raise ValueError(f"recognizer = {kind!r} is not allowed: "
+                     "must be 'estimating', 'residual', 'fuzzy' or 'fuzzy-tracking'")

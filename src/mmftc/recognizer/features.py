@@ -100,7 +100,8 @@ class ResidualFeatureConfig:
     def __post_init__(self) -> None:
         for n in ("steer_scale", "torque_scale", "distinct", "change"):
             v = getattr(self, n)
-            if not (isinstance(v, (int, float)) and not math.isnan(v) and v > 0 and (n == "change" or math.isfinite(v))):
+            if not (isinstance(v, (int, float)) and not math.isnan(v) and v > 0
+                    and (n == "change" or math.isfinite(v))):
                 raise ValueError(f"ResidualFeatureConfig.{n} = {v!r} is not allowed: must be a finite number > 0"
                                  + (" (or inf)" if n == "change" else ""))
         for n in ("smoothing", "fault_prior"):
@@ -159,12 +160,12 @@ class ResidualFeatures:
         c = self.config
         self._floor = (float(c.steer_scale) ** 2, float(c.torque_scale) ** 2)
 
-    def initial_state(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
-        """No evidence yet: every misfit zero, the noise at its floor."""
+    def initial_state(self) -> tuple[tuple[float, ...], ...]:
+        """No evidence yet: every misfit zero, the noise at its floor (one tuple per group)."""
         return tuple((0.0, 0.0, 0.0, 0.0, v, 0.0) + (0.0,) * (i1 - i0)
                      for v, (i0, i1, _, _) in zip(self._floor, GROUPS))
 
-    def group_degrees(self, state) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    def group_degrees(self, state) -> tuple[tuple[float, float, float], ...]:
         """(m_N, m_L, m_S) of each group."""
         c = self.config
         return tuple(degrees(g[:3], g[3], float(c.fault_prior), float(c.distinct)) for g in state)
@@ -186,7 +187,7 @@ class ResidualFeatures:
             raise ValueError(f"residual and u_cmd must have 6 entries, got {r.shape} and {u.shape}")
         c = self.config
         b0, gain, change = float(c.smoothing), float(c.noise_gain), float(c.change)
-        new = []
+        rows = []
         for (i0, i1, sig, dl), floor, g in zip(GROUPS, self._floor, state):
             n = i1 - i0
             var = g[4]
@@ -204,7 +205,7 @@ class ResidualFeatures:
             best = min(e) / n * var
             var = max(floor, (1.0 - a) * var + a * min(best, change * var))
             off = tuple((1.0 - b) * g[6 + j] + b * float(r[i]) for j, i in enumerate(range(i0, i1)))
-            new.append((E[0], E[1], E[2], D, var, count) + off)
-        new = tuple(new)
+            rows.append((E[0], E[1], E[2], D, var, count) + off)
+        new = tuple(rows)
         cs, cm = self.coordinates(new)
         return np.array([cs, cs + cm, cm]), new

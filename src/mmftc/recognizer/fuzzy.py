@@ -167,7 +167,7 @@ class FIS:
             self._cache[key] = (u, mfs)
         return self._cache[key]
 
-    def _output_groups(self):
+    def _output_groups(self) -> list:
         """Outputs that share a range and membership functions, evaluated together."""
         if "groups" not in self._cache:
             _, cons, _, _ = self._tables()
@@ -177,7 +177,7 @@ class FIS:
             for o, v in enumerate(self.outputs):
                 sig.setdefault((v.range, v.terms), []).append(o)
             groups = []
-            for (rng, terms), outs in sig.items():
+            for (_rng, terms), outs in sig.items():
                 u, mfs = self._universe(outs[0])
                 T = len(terms)
                 sel = np.zeros((len(self.rules), len(outs), T))
@@ -209,7 +209,8 @@ class FIS:
         for j, var in enumerate(self.inputs):
             bad = ~np.isfinite(X[:, j])
             if bad.any():
-                raise ValueError(f"input {var.name!r} is not finite ({X[bad, j][0]!r}): a fuzzy system needs finite inputs")
+                raise ValueError(f"input {var.name!r} is not finite ({X[bad, j][0]!r}): "
+                                 "a fuzzy system needs finite inputs")
         B = X.shape[0]
         if use_compiled(self.compiled):
             from mmftc.recognizer import fastfis
@@ -312,9 +313,10 @@ class FIS:
         return "\n".join(lines) + "\n"
 
     @classmethod
-    def from_fis(cls, text: str, **kw) -> "FIS":
+    def from_fis(cls, text: str, **kw) -> FIS:
         """Parse a MATLAB .fis file (Mamdani, the default methods)."""
-        sections: dict[str, dict[str, str] | list[str]] = {}
+        sections: dict[str, dict[str, str]] = {}      # every section but [Rules]: its key = value lines
+        rule_lines: list[str] = []                     # [Rules]: its lines
         current = None
         for raw in text.splitlines():
             line = raw.strip()
@@ -323,12 +325,15 @@ class FIS:
             m = re.fullmatch(r"\[(\w+)\]", line)
             if m:
                 current = m.group(1)
-                sections[current] = [] if current == "Rules" else {}
+                if current == "Rules":
+                    rule_lines = []
+                else:
+                    sections[current] = {}
                 continue
             if current is None:
                 raise ValueError(f".fis: text before the first section: {line!r}")
             if current == "Rules":
-                sections[current].append(line)
+                rule_lines.append(line)
             else:
                 k, _, v = line.partition("=")
                 sections[current][k.strip()] = v.strip()
@@ -347,31 +352,34 @@ class FIS:
                 m = re.fullmatch(r"'([^']*)'\s*:\s*'(\w+)'\s*,\s*\[([^\]]*)\]", d[f"MF{k}"])
                 if not m:
                     raise ValueError(f".fis: cannot read {sec} MF{k} = {d[f'MF{k}']!r}")
-                terms.append((m.group(1), MF(m.group(2), tuple(float(p) for p in m.group(3).replace(",", " ").split()))))
+                params = tuple(float(p) for p in m.group(3).replace(",", " ").split())
+                terms.append((m.group(1), MF(m.group(2), params)))
             return Variable(d["Name"].strip("'"), (rng[0], rng[1]), tuple(terms))
 
         n_in, n_out = int(sysd["NumInputs"]), int(sysd["NumOutputs"])
         inputs = tuple(var(f"Input{i}") for i in range(1, n_in + 1))
         outputs = tuple(var(f"Output{i}") for i in range(1, n_out + 1))
         rules = []
-        for line in sections.get("Rules", []):
+        for line in rule_lines:
             m = re.fullmatch(r"([-\d\s]+),([-\d\s]+)\(([\d.eE+-]+)\)\s*:\s*(\d)", line)
             if not m:
                 raise ValueError(f".fis: cannot read rule {line!r}")
             rules.append(Rule(tuple(int(v) for v in m.group(1).split()), tuple(int(v) for v in m.group(2).split()),
                               float(m.group(3)), int(m.group(4))))
-        methods = {k: sysd.get(f, f"'{d}'").strip("'") for k, f, d in (
-            ("and_method", "AndMethod", "min"), ("or_method", "OrMethod", "max"), ("imp_method", "ImpMethod", "min"),
-            ("agg_method", "AggMethod", "max"), ("defuzz_method", "DefuzzMethod", "centroid"))}
+        def method(key: str, default: str) -> str:
+            return sysd.get(key, f"'{default}'").strip("'")
+
         return cls(name=sysd.get("Name", "'fis'").strip("'"), inputs=inputs, outputs=outputs,
-                   rules=tuple(rules), **methods, **kw)
+                   rules=tuple(rules), and_method=method("AndMethod", "min"), or_method=method("OrMethod", "max"),
+                   imp_method=method("ImpMethod", "min"), agg_method=method("AggMethod", "max"),
+                   defuzz_method=method("DefuzzMethod", "centroid"), **kw)
 
     def save(self, path) -> None:
         from mmftc.atomic import atomic_write_text
         atomic_write_text(path, self.to_fis())
 
     @classmethod
-    def load(cls, path, **kw) -> "FIS":
+    def load(cls, path, **kw) -> FIS:
         return cls.from_fis(Path(path).read_text(), **kw)
 
 

@@ -104,7 +104,7 @@ class FuzzyRecognizer:
         _check_fis(self.fis, "tracking")
 
     @classmethod
-    def from_modeset(cls, path=None) -> "FuzzyRecognizer":
+    def from_modeset(cls, path=None) -> FuzzyRecognizer:
         return cls(modeset_fis(load_modeset(path, feature_set="tracking")))
 
     def initial_state(self) -> None:
@@ -192,7 +192,7 @@ class ResidualFuzzyRecognizer:
         self._floor = (float(c.min()), float(c.max()))
 
     @classmethod
-    def from_modeset(cls, path=None, **kw) -> "ResidualFuzzyRecognizer":
+    def from_modeset(cls, path=None, **kw) -> ResidualFuzzyRecognizer:
         return cls(modeset_fis(load_modeset(path, feature_set="residual")), **kw)
 
     def initial_state(self):

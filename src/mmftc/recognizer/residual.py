@@ -96,7 +96,7 @@ class ResidualRecognizer:
         """:func:`noise_factors` with this recognizer's scales."""
         return noise_factors(offset_std, self.config.steer_scale, self.config.torque_scale, self.actuated)
 
-    def with_noise_scale(self, factors) -> "ResidualRecognizer":
+    def with_noise_scale(self, factors) -> ResidualRecognizer:
         """The same recognizer with its residual scales widened by ``factors`` (steer, motors), for
         sensors that make the residuals noisier (``Observation.noise_scale``); itself for None."""
         if factors is None or tuple(factors) == (1.0, 1.0):
@@ -242,7 +242,7 @@ class EstimatingRecognizer:
         e = self.config.estimator
         return noise_factors(offset_std, e.steer_scale, e.torque_scale, self.actuated)
 
-    def with_noise_scale(self, factors) -> "EstimatingRecognizer":
+    def with_noise_scale(self, factors) -> EstimatingRecognizer:
         """The same recognizer with the estimator's residual scales widened by ``factors`` (steer,
         motors), for sensors that make the residuals noisier (``Observation.noise_scale``); itself
         for None."""
@@ -279,9 +279,11 @@ class EstimatingRecognizer:
             am = sig - 1.0
             EP = fits.E + fits.P             # the window's misfits and what the slope memory holds against them
             e_n = float(EP[NORMAL, idx].sum())
-            e_tl = b * float(np.sum(srr[idx] - 2.0 * am * sur[idx] + am * am * suu[idx])) + float(fits.penalty(am)[idx].sum())
+            e_tl = (b * float(np.sum(srr[idx] - 2.0 * am * sur[idx] + am * am * suu[idx]))
+                    + float(fits.penalty(am)[idx].sum()))
             d_tl = b * float(np.sum(am * am * suu[idx]))
-            e_ts = b * float(np.sum(srr[idx] - 2.0 * dls * sr[idx] + dls * dls * n[idx])) + float(fits.P[NORMAL, idx].sum())
+            e_ts = (b * float(np.sum(srr[idx] - 2.0 * dls * sr[idx] + dls * dls * n[idx]))
+                    + float(fits.P[NORMAL, idx].sum()))
             d_ts = b * float(np.sum(dls * dls * n[idx]))
             e_fl = float(EP[LOE, idx].sum())
             d_fl = float(fits.D[LOE, idx].sum())
@@ -293,7 +295,7 @@ class EstimatingRecognizer:
             p_fs = p_fit if off.all() else p_held * float(np.min(g(fits.Xm[idx][~off])))
             e_min = min(e_n, e_tl, e_ts, e_fl, e_fs)
             ev = est.config.evidence
-            deg = lambda p, d, e: p * float(g(d)) * math.exp(-0.5 * ev * (e - e_min))  # noqa: E731
+            deg = lambda p, d, e, ev=ev, e_min=e_min: p * float(g(d)) * math.exp(-0.5 * ev * (e - e_min))  # noqa: E731
             qp = self.config.quality_power
             t_l, f_l = deg(p_typ, d_tl, e_tl), deg(p_fit, d_fl, e_fl) * _q(d_fl, e_fl) ** qp
             t_s, f_s = deg(p_typ, d_ts, e_ts), deg(p_fs, d_fs, e_fs) * _q(d_fs, e_fs) ** qp

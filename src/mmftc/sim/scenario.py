@@ -66,6 +66,7 @@ from __future__ import annotations
 import math
 import os
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
@@ -95,7 +96,8 @@ class Scenario:
     spec: ScenarioSpec
     vehicle: Vehicle
     """The car the plant simulates (``[vehicle]``)."""
-    steer: object
+    steer: Callable[..., float]
+    """The driver: ``steer(t)``, or ``steer(t, state)`` for a path follower (``needs_state``)."""
     faults: FaultPlan
     source: str = "<memory>"
     controller_vehicle: Vehicle | None = None
@@ -192,6 +194,7 @@ def _build_path(s: SteerSpec, body):
         path = paths.iso3888_2(body.width, approach=30.0 if s.approach is None else s.approach,
                                extension=s.extension, direction=sign)
     elif s.path == "circle":
+        assert s.radius is not None         # SteerSpec's validator: path = 'circle' needs radius
         path = paths.circle(s.radius, approach=10.0 if s.approach is None else s.approach, direction=sign)
     else:
         path = paths.from_points(s.points)
@@ -209,8 +212,10 @@ def _build_steer(s: SteerSpec, steering_ratio: float, body=None):
     if s.kind == "sine_with_dwell":
         return manoeuvres.SineWithDwell(s.angle_deg * scale, s.frequency or 0.7, s.dwell, s.start)
     if s.kind == "sine":
+        assert s.frequency is not None      # SteerSpec's validator: kind = 'sine' needs frequency
         return manoeuvres.Sine(s.angle_deg * scale, s.frequency, s.start, s.cycles, s.offset_deg * scale,
                                s.rise_time)
+    assert s.table is not None              # SteerSpec's validator: kind = 'table' needs a table
     return manoeuvres.Table(tuple(t for t, _ in s.table), tuple(a * scale for _, a in s.table))
 
 
@@ -352,6 +357,8 @@ def load_scenario(name_or_path: str | os.PathLike) -> Scenario:
         return load_scenario_file(p)
     known = shipped_scenarios()
     if name_or_path not in known:
-        raise UnknownNameError("scenario", name_or_path, list(known))
+        # a path that is no file reaches here too: UnknownNameError formats any name (str() and
+        # repr()), though errors.py annotates it str; passed as given, the message is unchanged
+        raise UnknownNameError("scenario", name_or_path, list(known))  # type: ignore[arg-type]
     f = shipped_dir() / f"{name_or_path}.toml"
     return parse_scenario(tomllib.loads(f.read_text()), f"scenario {name_or_path}")

@@ -206,7 +206,9 @@ class SensorSpec(_Spec):
     motor_torque: ChannelSpec | None = None
     mu_assumed: Num | None = Field(None, gt=0.0, le=1.5,
                                    description="production: the friction the estimator and the controllers use")
-    residual_noise_scale: tuple[Annotated[Num, Field(ge=0.01, le=100.0)], Annotated[Num, Field(ge=0.01, le=100.0)]] | None = Field(
+    residual_noise_scale: (
+        tuple[Annotated[Num, Field(ge=0.01, le=100.0)], Annotated[Num, Field(ge=0.01, le=100.0)]] | None
+    ) = Field(
         None, description="production: what the recognizers widen their residual scales by (steer, motors); "
                           "default [1, 2]")
 
@@ -422,4 +424,5 @@ class ScenarioSpec(_Spec):
         """Control steps of the run."""
         if self.steps is not None:
             return self.steps
+        assert self.duration is not None     # the validator: exactly one of steps and duration
         return int(round(self.duration / self.Ts))

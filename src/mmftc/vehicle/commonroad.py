@@ -63,6 +63,7 @@ from __future__ import annotations
 
 import copy
 import math
+from typing import Any
 
 import numpy as np
 
@@ -144,7 +145,7 @@ class CommonRoadMBPlant:
         """CommonRoad's parameters of the vehicle (``vehiclemodels.vehicle_parameters``), mu = 1."""
         self._dyn = vehicle_dynamics_mb
         self._acc_limit = acceleration_constraints
-        self._by_mu: dict[float, object] = {1.0: self.params}
+        self._by_mu: dict[float, Any] = {1.0: self.params}   # vehiclemodels' parameters (untyped)
         self._steady: dict[float, tuple[np.ndarray, float]] = {}
         p = self.params
         # the fastest wheel-spin eigenvalue times the speed: R_w^2 K_x / I_y_w, K_x = p_kx1 Fz at the
@@ -153,7 +154,7 @@ class CommonRoadMBPlant:
         self._wheel_lambda_v = p.R_w ** 2 * abs(p.tire.p_kx1) * fz / p.I_y_w
 
     # ---- parameters ----------------------------------------------------------------------------
-    def _p(self, mu) -> object:
+    def _p(self, mu) -> Any:
         m = float(np.mean(mu))
         key = round(m, 12)
         p = self._by_mu.get(key)

@@ -29,6 +29,7 @@ state has delta_r = 0.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 from scipy.linalg import expm
@@ -49,6 +50,8 @@ S_FRONT = np.zeros((N_X, N_U))
 S_FRONT[2, 0] = 1.0
 S_FRONT.setflags(write=False)
 _SIDE = np.array([-1.0, 1.0, -1.0, 1.0])
+_PerWheel = tuple[float, float, float, float]
+"""One value per wheel fl, fr, rl, rr."""
 
 
 def steer_map(rear_steer: bool = True) -> np.ndarray:
@@ -91,9 +94,9 @@ class ModelParams:
         return steer_map(self.rear_steer)
 
     @classmethod
-    def from_vehicle(cls, vehicle: Vehicle, mu: float | None = None, Fz=None,
+    def from_vehicle(cls, vehicle: Vehicle, mu: float | np.ndarray | None = None, Fz=None,
                      rolling_resistance: bool = True, v_min: float = 2.0,
-                     x_operating=None) -> "ModelParams":
+                     x_operating=None) -> ModelParams:
         """Linearised tyre stiffnesses at the loads ``Fz`` (default static) and friction ``mu`` (one
         value, or one per wheel fl, fr, rl, rr: a split-mu road).
 
@@ -119,7 +122,8 @@ class ModelParams:
         t_rr = b.r * b.rolling_resistance * fz if rolling_resistance else np.zeros(4)
         return cls(m=b.m, Iz=b.Iz, lf=b.lf, lr=b.lr, track=b.track, r=b.r, J=b.J,
                    C_af=float(c_y[0] + c_y[1]), C_ar=float(c_y[2] + c_y[3]),
-                   C_k=tuple(float(c) for c in c_k), T_rr=tuple(float(t) for t in t_rr),
+                   C_k=cast(_PerWheel, tuple(float(c) for c in c_k)),     # fz: the four wheels' loads
+                   T_rr=cast(_PerWheel, tuple(float(t) for t in t_rr)),
                    v_min=v_min, rear_steer=vehicle.limits.rear_steer)
 
     def understeer_gradient(self) -> float:
