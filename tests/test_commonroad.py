@@ -255,17 +255,18 @@ def test_commonroad_step_20_mpc_tracks_the_yaw_rate_without_steady_error(step_ru
     assert step_runs["mpc"][0]["yaw_rate_steady_error"] < 0.02
 
 
-@pytest.mark.xfail(reason="issue 27: mmftcs reads the plant's missing drag as the right motors stuck "
-                          "(false_detection_share 0.975), which freezes its disturbance estimate: 0.0218",
-                   strict=True)
-def test_commonroad_step_20_mmftcs_steady_yaw_rate_error_target(step_runs):
+def test_commonroad_step_20_mmftcs_tracks_the_yaw_rate_without_steady_error(step_runs):
+    """mmftcs reads the plant's missing drag as stuck motors (a false detection); with its
+    disturbance estimate learning on under that belief (``disturbance_fault_gate`` 1, implied on a
+    foreign plant) the mismatch is absorbed all the same: 0.0026 (0.0218 with it held)."""
     assert step_runs["mmftcs"][0]["yaw_rate_steady_error"] < 0.02
 
 
 def test_a_foreign_plant_implies_the_slip_target_weight_and_mmftcs_own_plant_does_not():
     from mmftc.sim.build import FOREIGN_SLIP_TARGET_WEIGHT, controller_for, scenario_params
     cr, own = load_scenario("commonroad-step-20"), load_scenario("step-steer-20")
-    assert scenario_params("mpc", cr) == {"slip_target_weight": FOREIGN_SLIP_TARGET_WEIGHT}
+    assert scenario_params("mpc", cr) == {"slip_target_weight": FOREIGN_SLIP_TARGET_WEIGHT,
+                                          "disturbance_fault_gate": 1.0}
     assert scenario_params("mpc", own) == {} and scenario_params("passive", cr) == {}
     c = controller_for("mpc", cr)
     assert c.bank.config.mpc.slip_target_weight == FOREIGN_SLIP_TARGET_WEIGHT

@@ -93,3 +93,31 @@ def test_the_target_weights_scale_only_their_states():
     np.testing.assert_allclose(w, base * np.array([0.5, 1.0] + [0.01] * 6), rtol=1e-15)
     with pytest.raises(ValueError, match="slip_target_weight = -1"):
         MPCConfig(slip_target_weight=-1.0)
+
+
+def test_a_fault_gate_keeps_the_disturbance_observer_learning_under_a_believed_fault():
+    """The same sample, learnt with the controller's gate 0 (a fault believed): held with the
+    default ``fault_gate`` 0, learnt with ``fault_gate`` 1 exactly as with gate 1."""
+    import numpy as np
+
+    from mmftc.control.disturbance import DisturbanceConfig, DisturbanceObserver
+    from mmftc.control.lqr_mpc import StepModel
+    from mmftc.control.scaling import Scaling
+    from mmftc.params import vehicle_preset
+
+    veh = vehicle_preset()
+    S = np.eye(8, 6, -2) * [1, 1, 0, 0, 0, 0]
+    m = StepModel(Phi=np.eye(8), B_xi=np.zeros((8, 6)), g=np.zeros(8), v=20.0)
+    x1 = np.array([0.0, 1e-3, 0, 0, 2e-4, 0, 0, 0])
+
+    def learnt(fault_gate, gate):
+        obs = DisturbanceObserver(Scaling.for_vehicle(veh), veh.body.lf, veh.body.lr, S,
+                                  DisturbanceConfig(gain=0.5, delay=0, fault_gate=fault_gate))
+        st = obs.record(obs.initial_state(), np.zeros(8), m, np.zeros(6))
+        return obs.update(st, x1, gate=gate).d
+
+    assert np.all(learnt(0.0, 0.0) == 0.0)
+    assert np.any(learnt(0.0, 1.0) != 0.0)
+    np.testing.assert_array_equal(learnt(1.0, 0.0), learnt(0.0, 1.0))
+    with pytest.raises(ValueError, match="fault_gate = 2"):
+        DisturbanceConfig(fault_gate=2.0)

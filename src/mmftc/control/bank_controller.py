@@ -116,6 +116,9 @@ BANK_PARAMS: tuple[Param, ...] = (
           "(offset-free tracking when the model is not the car)", bool),
     _setting("disturbance_gain", "disturbance.gain", "gain of the disturbance observer, per sample", float, 0.0, 1.0,
           lo_open=True),
+    _setting("disturbance_fault_gate", "disturbance.fault_gate", "least gate of the disturbance observer: 0 holds "
+             "the estimate under a believed fault; from 0.5 it keeps learning (from the believed delivery)",
+             float, 0.0, 1.0),
     Param("delay_steps", 0, "actuation delay the LQR-MPCs compensate, control periods: the commands in flight "
           "are part of the prediction (built for a scenario: its [actuators] delay_steps unless given)", int,
           0, MAX_DELAY_STEPS),

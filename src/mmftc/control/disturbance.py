@@ -70,6 +70,12 @@ class DisturbanceConfig:
     delay: int = 5
     """Samples an innovation waits before it is learned (longer than a recognizer takes to see a
     fault: 0.25 s at Ts = 50 ms); 0 learns at once."""
+    fault_gate: float = 0.0
+    """The least gate the observer learns with: the controller's belief that its actuators are
+    healthy (``BankController.healthy_belief``) raised to at least this.  0: a believed fault holds
+    the estimate (its mode compensates it); from 0.5 the estimate keeps learning under a believed
+    fault, from the innovation of the believed delivery, so that a mismatch of the plant is not
+    frozen in with a fault read from it (docs/controllers.md, "A plant that is not the model")."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
@@ -80,6 +86,8 @@ class DisturbanceConfig:
             raise ValueError(f"DisturbanceConfig.bound = {self.bound!r} is not allowed: must be > 0")
         if not (isinstance(self.delay, int) and not isinstance(self.delay, bool) and 0 <= self.delay <= 100):
             raise ValueError(f"DisturbanceConfig.delay = {self.delay!r} is not allowed: must be an integer in 0..100")
+        if not (math.isfinite(self.fault_gate) and 0.0 <= self.fault_gate <= 1.0):
+            raise ValueError(f"DisturbanceConfig.fault_gate = {self.fault_gate!r} is not allowed: must be in [0, 1]")
 
 
 @dataclass(frozen=True)
@@ -132,7 +140,7 @@ class DisturbanceObserver:
         if state.pending is None:
             return state
         xi, m, u = state.pending
-        gate = min(max(float(gate), 0.0), 1.0)
+        gate = min(max(float(gate), self.config.fault_gate, 0.0), 1.0)
         waiting = state.waiting + ((xi, m, u, np.asarray(x, dtype=float).copy(), gate, state.d, state.y),)
         if len(waiting) <= self.config.delay:
             return DisturbanceState(d=state.d, y=state.y, waiting=waiting)

@@ -8,11 +8,12 @@ give:
   (``MPCConfig.delay_steps``) when it knows it.  A controller given another delay on purpose keeps
   it; the run's metadata then says ``delay_mismatch`` (``loop._delay_meta``);
 - on a plant that is not of the model's family (:func:`plant_is_model`: CommonRoad's cars),
-  ``slip_target_weight`` =
-  :data:`FOREIGN_SLIP_TARGET_WEIGHT`: the reference's slip angles and slip ratios are the design
-  car's, and following them on another car costs a steady yaw-rate error (docs/controllers.md,
-  "A plant that is not the model", has the measurements behind the value and why mmftc's own
-  plant keeps the paper's weights).
+  :data:`FOREIGN_PLANT_PARAMS`: ``slip_target_weight`` 0.01 (the reference's slip angles and slip
+  ratios are the design car's, and following them on another car costs a steady yaw-rate error)
+  and ``disturbance_fault_gate`` 1 (the disturbance estimate keeps learning the plant's mismatch
+  while a fault is believed, instead of freezing it in with a fault read from it).
+  docs/interop.md ("What the controllers do on it") has the measurements behind both and why
+  mmftc's own plant keeps the defaults.
 """
 
 from __future__ import annotations
@@ -23,7 +24,10 @@ from mmftc.sim.scenario import Scenario
 _DELAY_PARAMS = ("delay_steps", "steer_delay_steps", "motor_delay_steps")
 FOREIGN_SLIP_TARGET_WEIGHT = 0.01
 """``slip_target_weight`` of a controller on a plant that is not the model (chosen on
-``commonroad-step-20`` and ``campaigns/mismatch.toml``; docs/controllers.md)."""
+``commonroad-step-20`` and ``campaigns/mismatch.toml``; docs/interop.md)."""
+FOREIGN_PLANT_PARAMS = {"slip_target_weight": FOREIGN_SLIP_TARGET_WEIGHT, "disturbance_fault_gate": 1.0}
+"""What a controller is built with on a plant not of the model's family (each only where the
+controller has it, and not given)."""
 
 
 def plant_is_model(scenario: Scenario) -> bool:
@@ -39,8 +43,8 @@ def scenario_params(name: str, scenario: Scenario) -> dict:
     """The parameters of controller ``name`` that match ``scenario`` (only those it has)."""
     have = {p.name for p in controller_params(name)}
     out: dict = {}
-    if "slip_target_weight" in have and not plant_is_model(scenario):
-        out["slip_target_weight"] = FOREIGN_SLIP_TARGET_WEIGHT
+    if not plant_is_model(scenario):
+        out.update({k: v for k, v in FOREIGN_PLANT_PARAMS.items() if k in have})
     if not set(_DELAY_PARAMS) <= have:
         return out
     d = scenario.delay_steps
