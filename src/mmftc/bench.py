@@ -232,17 +232,17 @@ def cvxpy_bank(bank, ctx, modes=MODES):
     Returns ``solve(ctx, delta_hat) -> {mode: u}``; raises ImportError without cvxpy."""
     import cvxpy as cp
 
-    from mmftc.control.lqr_mpc import SOFT_GROUP
+    from mmftc.control.problem import SOFT_GROUP
     from mmftc.vehicle.model import S_STEER
 
     cfg = bank.config.mpc
     rho = cfg.horizon
-    k0 = bank.controllers[1]._k
-    sx, su, q, Fd = k0["sx"], k0["su"], k0["q"], np.diag(cfg.Fm)
-    step = k0["step"]
+    qp0 = bank.controllers[1].problem
+    sx, su, q, Fd = qp0.x_scale, qp0.u_scale, qp0.weights, np.diag(cfg.Fm)
+    step = qp0.steer_step
     problems = {}
     for mode in modes:
-        sig = bank.controllers[mode]._sig
+        sig = bank.controllers[mode].problem.sigma
         P = {n: cp.Parameter(shape, name=n) for n, shape in (
             ("Phi", (8, 8)), ("Bw", (8, 6)), ("Sw", (8, 6)), ("c", 8), ("sd", 8), ("xi0", 8), ("ref", (rho, 8)),
             ("LT", (6, 8)), ("LTr", 6), ("lo", (rho, 6)), ("hi", (rho, 6)), ("lims", 8))}
@@ -262,7 +262,7 @@ def cvxpy_bank(bank, ctx, modes=MODES):
                     cons.append(cp.abs(su[a] * (U[j, a] - U[j - 1, a])) <= step[a] / sig[a])
         cost += cp.sum_squares(P["LT"] @ Xi[rho] - P["LTr"])
         cost += cfg.slack_quadratic * cp.sum_squares(S) + cfg.slack_linear * cp.sum(S)
-        problems[mode] = (cp.Problem(cp.Minimize(cost), cons), P, U, sig, bank.controllers[mode]._mask)
+        problems[mode] = (cp.Problem(cp.Minimize(cost), cons), P, U, sig, bank.controllers[mode].problem.offset_mask)
 
     def solve(ctx, delta_hat):
         out = {}
