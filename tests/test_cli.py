@@ -82,6 +82,30 @@ def test_bench_refuses_too_few_repeats():
     assert main(["bench", "--repeat", "1"]) == 2
 
 
+def test_the_bench_start_and_campaign_measurements_run(tmp_path):
+    """Not a timing test: the mechanisms of `mmftc bench`'s cold/warm start (a child process with
+    its own empty numba cache, its CPU time) and campaign speed-up (a campaign on 1 and 2 local
+    workers, each in a fresh process), on a command and a campaign that take seconds."""
+    from mmftc.bench import campaign_speedup, start_cpu
+    res = start_cpu(("scenarios",))
+    assert res["cold_start_cpu_s"] > 0 and res["warm_start_cpu_s"] > 0
+    assert res["cold_start_compiled_functions"] == 0 and res["start_command"] == "mmftc scenarios"
+    tiny = """name = "bench-tiny"
+controllers = ["passive"]
+[[families]]
+name = "tiny"
+scenarios = ["step-steer-20"]
+duration = 0.5
+[[families.faults]]
+kind = "mode"
+mode = [2, 4]
+onset = [0.2]
+"""
+    res = campaign_speedup(2, tiny)
+    assert res["campaign_subset_runs"] == 3 and set(res["campaign_wall_s_by_workers"]) == {"1", "2"}
+    assert res["campaign_speedup_2_workers"] > 0
+
+
 def test_run_of_a_path_following_scenario_draws_the_track_and_prints_the_criteria(tmp_path, capsys):
     out = tmp_path / "dlc"
     assert main(["run", "iso3888-2-40kmh-mode2", "--controller", "mmftcs", "--out", str(out), "-q"]) == 0

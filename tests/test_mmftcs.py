@@ -167,6 +167,30 @@ def test_the_bench_step_measurements_run():
     assert parts["rest"] >= 0 and parts["qp_method"] in ("condensed", "riccati")
 
 
+def test_the_bench_kernel_floor_records_the_steps_kernels():
+    """Not a timing test: `mmftc bench`'s kernel floor records the compiled calls of one MMFTCS step
+    (linearise, the QPs of all modes, the recognizer, the observer's solve), times each alone,
+    leaves every module's kernels in place and the controller's state as it was."""
+    import numpy as np
+
+    from mmftc.bench import _representative, kernel_floor
+    from mmftc.vehicle import kernels
+    sc, obs, ctrl = _representative()
+    before = ctrl.snapshot()
+    u0 = ctrl.step(obs).u
+    ctrl.restore(before)
+    lin = kernels.linearise
+    res = kernel_floor(ctrl, obs, 3)
+    parts, calls = res["mmftcs_step_kernel_floor_parts_us"], res["mmftcs_step_kernel_floor_calls"]
+    assert {"vehicle.kernels.linearise", "recognizer.fastestimate.recognize",
+            "control.observer: np.linalg.solve"} <= set(parts)
+    assert "control.riccati.unconstrained_all" in parts or ctrl.bank.qp_method == "condensed"
+    assert all(v > 0 for v in parts.values()) and set(calls) == set(parts)
+    assert res["mmftcs_step_kernel_floor_us"] == pytest.approx(sum(parts.values()))
+    assert kernels.linearise is lin and np.linalg.solve.__module__.startswith("numpy")
+    np.testing.assert_array_equal(ctrl.step(obs).u, u0)       # the same step from the same state
+
+
 def test_sharpened_weights_keep_the_order_and_cut_the_unlikely():
     from mmftc.control.mmftcs import sharpen
     lam = np.array([0.8, 0.1, 0.1, 0.0])

@@ -60,16 +60,27 @@ def _use_cache_dir() -> None:
 _use_cache_dir()
 
 try:
-    from numba import njit
+    from numba import njit, prange
     AVAILABLE = True
 except ImportError:  # pragma: no cover
     AVAILABLE = False
+    prange = range  # type: ignore[misc]
 
-    def njit(*a, **k):
+    def njit(*a, **k):  # type: ignore[no-redef]  # the stand-in for numba's, only without numba
         """Without numba: return the function unchanged (with or without decorator arguments)."""
         if a and callable(a[0]):
             return a[0]
         return lambda f: f
+
+
+def num_threads() -> int:
+    """The threads numba's parallel functions (``parallel=True``, ``prange``) use in this thread:
+    ``numba.get_num_threads()`` (``NUMBA_NUM_THREADS``, by default the usable cores); 1 without
+    numba."""
+    if not AVAILABLE:
+        return 1
+    import numba
+    return int(numba.get_num_threads())
 
 
 def _env_default() -> bool:
@@ -95,11 +106,11 @@ class set_compiled:
         self.previous = _state[0]
         _state[0] = _DEFAULT if flag is None else bool(flag)
 
-    def __enter__(self) -> "set_compiled":
+    def __enter__(self) -> set_compiled:
         return self
 
     def __exit__(self, *exc) -> None:
         _state[0] = self.previous
 
 
-__all__ = ["AVAILABLE", "cache_dir", "njit", "set_compiled", "use_compiled"]
+__all__ = ["AVAILABLE", "cache_dir", "njit", "num_threads", "prange", "set_compiled", "use_compiled"]

@@ -18,7 +18,18 @@
   and ``binding_steps_by_horizon``: the bank's solve in the sine-with-dwell closed loop, where the
   limits bind, for both methods (docs/performance.md);
 * ``plant_us_per_vehicle_by_batch``: one control period of the plant per vehicle when 1, 10,
-  100, 1000 vehicles are integrated together.
+  100, 1000 vehicles are integrated together (from two, on numba's threads: ``fastplant.rk4_batch``);
+* ``mmftcs_step_kernel_floor_us``: the compiled kernels one MMFTCS step calls (linearise, the
+  unconstrained QPs of all modes, the recognizer, the envelope's and supervisor's checks, and the
+  observer's linear solve), each called alone with the arguments it had in that step, summed
+  (``kernel_floor``; the parts in ``..._parts_us``): what the step would cost with no Python
+  around its kernels;
+* ``campaign_speedup_2_workers``: a fixed campaign subset (:data:`CAMPAIGN_SUBSET`) on 1 and on 2
+  local workers, each in a fresh process, the ratio of the wall times (``campaign_speedup``; not
+  with ``quick``, where it is None);
+* ``cold_start_cpu_s`` / ``warm_start_cpu_s``: the CPU time (user + system) of a child process
+  ``mmftc run step-steer-20 --controller mmftcs`` with an empty numba cache, then again with the
+  cache it filled (``start_cpu``).
 
 The peers (cvxpy, scikit-fuzzy, commonroad-vehicle-models) are optional: a figure whose peer
 is not installed is None.
@@ -27,14 +38,17 @@ is not installed is None.
 from __future__ import annotations
 
 import dataclasses
-
+import json
 import os
 import platform
 import statistics
+import sys
 import time
 
 import numpy as np
 
+from mmftc.bench_scaling import (  # noqa: F401  (re-exported: mmftc.bench's keys)
+    CAMPAIGN_SUBSET, START_COMMAND, campaign_speedup, start_cpu)
 from mmftc.faults import MODES
 
 
@@ -104,7 +118,7 @@ def step_breakdown(repeat: int = 500, ctrl=None, obs=None) -> dict:
     results = bank.solve(ctx, MODES, dhat, mags)
     binding = bank.binding
 
-    out = {
+    out: dict = {
         "reference_path": _median_us(lambda: ctrl.reference_path(state, obs), repeat),
         "observer_update": _median_us(lambda: bank.observer.update(ost, obs.x), repeat),
         "recognizer": _median_us(lambda: ctrl.recognise(state, obs, ost2), repeat),
@@ -131,12 +145,13 @@ def binding_steps(horizon: int, method: str = "auto", scenario: str = "sine-with
                   warm_start: bool = False) -> dict:
     """Where the limits bind: the closed loop of ``scenario`` with ``mmftcs`` at ``horizon`` and QP
     method ``method``; every sample's bank solve (eight QPs) is timed in the running loop (the
-    condensed path's DAQP warm from its last working set, as in use), in a second run after a first
-    that filled the caches of Riccati designs (one per mode, grid speed and sigma, ~1 ms each).  Returns the share of QPs whose
-    unconstrained optimum violated a constraint, the samples with any, the median and largest
-    bank solve over those samples and over the others (µs), the active-set iterations, and how
-    many QPs went to DAQP.  ``warm_start``: the riccati path's active set from the mode's last
-    (``BankConfig.active_set_warm_start``; default: from the unconstrained optimum)."""
+    condensed path's DAQP warm from its last working set, as in use), in a second run after a
+    first that filled the caches of Riccati designs (one per mode, grid speed and sigma, ~1 ms
+    each).  Returns the share of QPs whose unconstrained optimum violated a constraint, the
+    samples with any, the median and largest bank solve over those samples and over the others
+    (µs), the active-set iterations, and how many QPs went to DAQP.  ``warm_start``: the riccati
+    path's active set from the mode's last (``BankConfig.active_set_warm_start``; default: from
+    the unconstrained optimum)."""
     from mmftc.control.registry import make_controller
     from mmftc.sim.loop import simulate
     from mmftc.sim.scenario import load_scenario
@@ -146,7 +161,7 @@ def binding_steps(horizon: int, method: str = "auto", scenario: str = "sine-with
     bank = ctrl.bank
     bank.warm_start = warm_start
     solve = bank.solve
-    times = {True: [], False: []}
+    times: dict[bool, list[float]] = {True: [], False: []}
     iters, n_qps, n_binding = [], [0], [0]
     condensed = bank.qp_method == "condensed"
 
@@ -177,6 +192,101 @@ def binding_steps(horizon: int, method: str = "auto", scenario: str = "sine-with
             "bank_solve_us_median_free": float(statistics.median(free)) if free else None,
             "iterations_median": float(statistics.median(iters)) if iters else None,
             "daqp_qps": n_binding[0] if condensed else None}
+
+
+def _copied(a):
+    """A deep copy of a kernel's argument: arrays copied, tuples (named tuples too) rebuilt."""
+    if isinstance(a, np.ndarray):
+        return a.copy()
+    if isinstance(a, tuple):
+        items = [_copied(x) for x in a]
+        return type(a)(*items) if hasattr(a, "_fields") else tuple(items)
+    return a
+
+
+class _KernelRecorder:
+    """While active, every numba dispatcher that mmftc's modules hold as an attribute (the
+    compiled kernels the Python code calls) and numpy's ``linalg.solve`` called from the observer
+    are replaced by wrappers that record each call: ``(label, function, copied arguments)``.  The
+    kernels must have been compiled already (a kernel compiled while the wrappers are in place
+    would see a wrapper where it calls another kernel)."""
+
+    def __init__(self):
+        self.calls: list[tuple[str, object, tuple]] = []
+        self._patched: list[tuple[object, str, object]] = []
+
+    def __enter__(self):
+        from numba.core.dispatcher import Dispatcher
+        seen = {}
+        for name, mod in list(sys.modules.items()):
+            if not (name == "mmftc" or name.startswith("mmftc.")) or mod is None:
+                continue
+            for attr, val in list(vars(mod).items()):
+                if isinstance(val, Dispatcher):
+                    label = f"{val.py_func.__module__.removeprefix('mmftc.')}.{val.py_func.__name__}"
+                    wrapper = seen.get(id(val))
+                    if wrapper is None:
+                        wrapper = seen[id(val)] = self._wrap(label, val)
+                    self._patched.append((mod, attr, val))
+                    setattr(mod, attr, wrapper)
+        solve = np.linalg.solve
+
+        def observed_solve(*args):
+            if sys._getframe(1).f_globals.get("__name__") == "mmftc.control.observer":
+                self.calls.append(("control.observer: np.linalg.solve", solve, _copied(args)))
+            return solve(*args)
+
+        self._patched.append((np.linalg, "solve", solve))
+        np.linalg.solve = observed_solve
+        return self
+
+    def _wrap(self, label, fn):
+        def recorded(*args):
+            self.calls.append((label, fn, _copied(args)))
+            return fn(*args)
+        return recorded
+
+    def __exit__(self, *exc):
+        for mod, attr, val in reversed(self._patched):
+            setattr(mod, attr, val)
+        self._patched.clear()
+
+
+def kernel_floor(ctrl=None, obs=None, repeat: int = 200) -> dict:
+    """The compiled kernels of one MMFTCS step, alone: the step at ``obs`` from ``ctrl``'s state
+    (by default the representative state) is run once with every kernel call recorded
+    (:class:`_KernelRecorder`), then each recorded call is timed alone, ``repeat`` times on fresh
+    copies of the arguments it had (medians, µs).  Returns the sum (``mmftcs_step_kernel_floor_us``),
+    the time per kernel (``..._parts_us``, summed over its calls in the step) and the calls per
+    kernel (``..._calls``)."""
+    from mmftc._jit import use_compiled
+    if not use_compiled():               # no numba (or the numpy reference): no kernels
+        return {"mmftcs_step_kernel_floor_us": None, "mmftcs_step_kernel_floor_parts_us": {},
+                "mmftcs_step_kernel_floor_calls": {}}
+    if ctrl is None:
+        _, obs, ctrl = _representative()
+    saved = ctrl.snapshot()
+    ctrl.restore(saved)
+    ctrl.step(obs)                       # every kernel compiled for this step's arguments
+    ctrl.restore(saved)
+    with _KernelRecorder() as rec:
+        ctrl.step(obs)
+    ctrl.restore(saved)
+    parts: dict[str, float] = {}
+    calls: dict[str, int] = {}
+    for label, fn, args in rec.calls:
+        fn(*_copied(args))
+        times = []
+        for _ in range(repeat):
+            a = _copied(args)
+            t0 = time.perf_counter()
+            fn(*a)
+            times.append((time.perf_counter() - t0) * 1e6)
+        parts[label] = parts.get(label, 0.0) + float(statistics.median(times))
+        calls[label] = calls.get(label, 0) + 1
+    return {"mmftcs_step_kernel_floor_us": sum(parts.values()),
+            "mmftcs_step_kernel_floor_parts_us": parts,
+            "mmftcs_step_kernel_floor_calls": calls}
 
 
 def machine() -> dict:
@@ -249,11 +359,12 @@ def cvxpy_bank(bank, ctx, modes=MODES):
         U = cp.Variable((rho, 6))
         Xi = cp.Variable((rho + 1, 8))
         S = cp.Variable((rho, 3), nonneg=True)
-        cost, cons = 0, [Xi[0] == P["xi0"], U >= P["lo"], U <= P["hi"]]
+        cost, cons = 0, [Xi[0] == P["xi0"], P["lo"] <= U, P["hi"] >= U]
         for j in range(rho):
             cons.append(Xi[j + 1] == P["Phi"] @ Xi[j] + P["Bw"] @ U[j] + P["c"])
             Y = Xi[j + 1] + P["Sw"] @ U[j] + P["sd"]
-            cost += cp.sum_squares(cp.multiply(np.sqrt(q), Y - P["ref"][j])) + cp.sum_squares(cp.multiply(np.sqrt(Fd), U[j]))
+            cost += (cp.sum_squares(cp.multiply(np.sqrt(q), Y - P["ref"][j]))
+                     + cp.sum_squares(cp.multiply(np.sqrt(Fd), U[j])))
             for i in range(8):          # soft limits on every predicted state (the envelope, scaled)
                 s_ = S[j, SOFT_GROUP[i]]
                 cons += [Y[i] <= P["lims"][i] + s_, Y[i] >= -P["lims"][i] - s_]
@@ -347,7 +458,7 @@ def plant_vs_commonroad(seconds: float = 6.0, Ts: float = 0.05) -> dict:
     t0 = time.perf_counter()
     for k in range(n):
         rate = (steer((k + 1) * Ts) - steer(k * Ts)) / Ts        # their input is the steer rate
-        sol = solve_ivp(lambda t, z: vehicle_dynamics_mb(z, [rate, 0.0], p), (k * Ts, (k + 1) * Ts), x,
+        sol = solve_ivp(lambda t, z, rate=rate: vehicle_dynamics_mb(z, [rate, 0.0], p), (k * Ts, (k + 1) * Ts), x,
                         method="LSODA")
         x = sol.y[:, -1]
     theirs = (time.perf_counter() - t0) / seconds
@@ -396,7 +507,6 @@ def _flat(d: dict, prefix: str = "") -> dict:
 
 
 def print_results(res: dict, json_path=None) -> None:
-    import json
     for k, v in res.items():
         if isinstance(v, dict) and any(isinstance(b, dict) for b in v.values()):
             print(f"{k}")
@@ -416,7 +526,11 @@ def print_results(res: dict, json_path=None) -> None:
         atomic_write_text(json_path, json.dumps(res, indent=2) + "\n")
 
 
-def run_bench(repeat: int = 200, quick: bool = False) -> dict:
+def run_bench(repeat: int = 200, quick: bool = False, campaign: bool | None = None,
+              cold_start: bool = True) -> dict:
+    """Every figure of the module's docstring.  ``quick``: fewer sizes (a smoke run);
+    ``campaign`` (default: not ``quick``): measure ``campaign_speedup_2_workers`` (about a minute);
+    ``cold_start``: measure ``cold_start_cpu_s`` and ``warm_start_cpu_s`` (half a minute)."""
     from mmftc._jit import set_compiled
     from mmftc.control.registry import make_controller
     from mmftc.params import vehicle_preset
@@ -443,7 +557,7 @@ def run_bench(repeat: int = 200, quick: bool = False) -> dict:
     for method in ("condensed", "riccati"):          # the rule's edge: auto condenses at horizon 1
         c = ctrls[1, method] = make_controller("mmftcs", sc.vehicle, sc.Ts, horizon=1, qp_method=method)
         c.step(obs)
-    by = {key: [] for key in ctrls}
+    by: dict = {key: [] for key in ctrls}
     for _ in range(3):                   # side by side, interleaved: the machine's load moves
         for key, c in ctrls.items():
             by[key].append(_step_time(c, obs, max(repeat // 12, 5)))
@@ -456,6 +570,9 @@ def run_bench(repeat: int = 200, quick: bool = False) -> dict:
     res["mmftcs_qp_method_by_horizon"] = {str(h): ctrls[h, "auto"].bank.qp_method for h in horizons}
     res["mmftcs_step_us_horizon_1_by_method"] = {m: float(statistics.median(by[1, m]))
                                                  for m in ("condensed", "riccati")}
+    res.update(kernel_floor(ctrl, obs, repeat))
+    floor = res["mmftcs_step_kernel_floor_us"]
+    res["mmftcs_step_over_kernel_floor"] = res["mmftcs_step_us"] / floor if floor else None
     res["mmftcs_step_breakdown_us"] = step_breakdown(repeat)
     res["mmftcs_step_breakdown_us_by_horizon"] = {
         str(h): step_breakdown(max(repeat // 4, 10), ctrls[h, "auto"], obs) for h in horizons}
@@ -487,19 +604,46 @@ def run_bench(repeat: int = 200, quick: bool = False) -> dict:
     mu = np.ones(4)
     plant.step(s, u, mu, 0.05)
     res["plant_realtime_factor"] = 0.05e6 / _median_us(lambda: plant.step(s, u, mu, 0.05), repeat)
-    batch = {}
-    for n in ((1, 10, 100) if quick else (1, 10, 100, 1000)):
-        S = np.tile(s, (n, 1))
-        U = np.tile(u, (n, 1))
-        plant.step(S, U, mu, 0.05)
-        batch[str(n)] = _median_us(lambda: plant.step(S, U, mu, 0.05), max(repeat // 10, 5)) / n
+    sizes = (1, 10, 100) if quick else (1, 10, 100, 1000)
+    states = {n: (np.tile(s, (n, 1)), np.tile(u, (n, 1))) for n in sizes}
+    for S, U in states.values():
+        plant.step(S, U, mu, 0.05)                   # compiled (the parallel path from 8 rows)
+    by_n: dict[int, list[float]] = {n: [] for n in sizes}
+    for _ in range(3):                   # interleaved, as by horizon: the machine's load moves
+        for n, (S, U) in states.items():
+            reps = max(repeat // 10, 5) if n <= 100 else max(repeat // 40, 5)
+            by_n[n].append(_median_us(lambda S=S, U=U: plant.step(S, U, mu, 0.05), reps) / n)
+    batch = {str(n): float(statistics.median(v)) for n, v in by_n.items()}
     res["plant_us_per_vehicle_by_batch"] = batch
+    res["plant_batch_ratio_to_1"] = {k: v / batch["1"] for k, v in batch.items() if k != "1"}
+    res["plant_batch_threads"] = _threads()
 
     t2 = load_scenario("test2")
     c = make_controller("mmftcs", t2.vehicle, t2.Ts)
     t0 = time.perf_counter()
     simulate(t2, c)
     res["closed_loop_realtime_factor"] = t2.n_steps * t2.Ts / (time.perf_counter() - t0)
+    if campaign if campaign is not None else not quick:
+        res.update(campaign_speedup())
+    else:
+        res["campaign_speedup_2_workers"] = None
+    if cold_start:
+        res.update(start_cpu())
+    else:
+        res["cold_start_cpu_s"] = res["warm_start_cpu_s"] = None
     res["machine"] = machine()
     res["repeat"] = repeat
     return res
+
+
+def _threads() -> dict:
+    """numba's threads for the batched plant: how many, and the threading layer (after a launch)."""
+    from mmftc._jit import AVAILABLE, num_threads
+    if not AVAILABLE:
+        return {"threads": 1, "layer": None}
+    import numba
+    try:
+        layer = numba.threading_layer()
+    except ValueError:               # no parallel launch yet
+        layer = None
+    return {"threads": num_threads(), "layer": layer}

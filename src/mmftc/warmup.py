@@ -28,14 +28,17 @@ def _plant() -> None:
     import numpy as np
 
     from mmftc.params import vehicle_preset
+    from mmftc.vehicle.fastplant import PARALLEL_MIN_BATCH
     from mmftc.vehicle.plant import Plant
     p = Plant(vehicle_preset())
     s = p.initial_state(20.0)
     p.step(s, np.zeros(6), 1.0, 0.05)
-    p.step(np.tile(s, (2, 1)), np.zeros(6), 1.0, 0.05)
+    p.accelerations(s, np.zeros(6), 1.0)
+    p.step(np.tile(s, (2, 1)), np.zeros(6), 1.0, 0.05)                       # a small batch: serial
+    p.step(np.tile(s, (PARALLEL_MIN_BATCH, 1)), np.zeros(6), 1.0, 0.05)      # the parallel kernel
 
 
-def _run(controller: str, **params) -> Callable[[], None]:
+def _run(controller: str, **params) -> Callable[..., None]:
     def go(**scenario):
         from mmftc.sim.build import controller_for
         from mmftc.sim.loop import simulate

@@ -59,7 +59,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from mmftc.control.base import Command, Status
+from mmftc.control.base import Command, Observation, Status
 from mmftc.errors import UserInputError
 from mmftc.params import ACTUATORS, STATE_NAMES
 from mmftc.sim.loop import REF_NAMES, ClosedLoop, Control, control
@@ -123,7 +123,7 @@ RESET_OPTIONS: dict[str, str] = {
 """The options ``reset(options=...)`` takes; each holds for that episode only."""
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def default_episode_steps() -> tuple[int, int]:
     """The steps of an episode of each registered id made with its defaults: the default
     scenario's (step-steer-20: 6 s / 0.05 s = 120), the default family's (4 s / 0.05 s = 80);
@@ -220,7 +220,7 @@ class FaultTolerantVehicleEnv(gym.Env):
         self.base_params = dict(base_params or {})
         self._duration = duration
         if family is not None or campaign is not None:
-            self._pool = _family_scenarios(family, campaign)
+            self._pool: list[dict] | None = _family_scenarios(family, campaign)
             self._original = None
         else:
             self._pool = None
@@ -245,8 +245,8 @@ class FaultTolerantVehicleEnv(gym.Env):
         self._episode_weights = self.weights
         self._base = None
         self._base_key = None
-        self._loop = None
-        self.observation = None
+        self._loop: ClosedLoop | None = None
+        self.observation: Observation | None = None
         """The last mmftc ``Observation`` (for a policy that is an mmftc controller)."""
         registered = default_episode_steps()[0 if self._pool is None else 1]
         if first.n_steps > registered:
@@ -271,6 +271,7 @@ class FaultTolerantVehicleEnv(gym.Env):
         """Scenario ``i`` of the family (or the one scenario), of ``duration`` if given."""
         if self._pool is None:
             sc = self._original
+            assert sc is not None            # the one-scenario variant: __init__ loaded it
         else:
             from mmftc.sim.scenario import parse_scenario
             sc = parse_scenario(self._pool[i], f"family scenario {i}")
@@ -295,7 +296,9 @@ class FaultTolerantVehicleEnv(gym.Env):
         return np.clip(v, self._low, self._high).astype(np.float32), raw
 
     def _cost(self) -> tuple[float, dict]:
-        x, ref = self._loop.sensed.x, self._loop.ref
+        loop = self._loop                    # step()'s, after it observed: sensed and ref are set
+        assert loop is not None and loop.sensed is not None and loop.ref is not None
+        x, ref = loop.sensed.x, loop.ref
         st = self._scenario.vehicle.stability
         e_gamma = float(x[1] - ref[1])
         kappa_excess = np.maximum(0.0, np.abs(x[4:8]) - st.slip_ratio) / st.slip_ratio
@@ -313,7 +316,7 @@ class FaultTolerantVehicleEnv(gym.Env):
         if not isinstance(options, Mapping):
             raise UserInputError(f"reset options = {options!r} is not allowed: must be a dict with keys among "
                                  f"{allowed}")
-        out = {}
+        out: dict[str, float] = {}
         for key, value in options.items():
             what = f"reset option {key!r}"
             if key not in RESET_OPTIONS:

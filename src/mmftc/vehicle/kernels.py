@@ -136,13 +136,13 @@ def mf_peak_slip(p, o, fz):
 @njit(cache=True)
 def combined_forces(p, kappa, alpha, fz, mu):
     """(Fx, Fy) in the wheel frame under combined slip, road friction mu (``tyre.combined_forces``)."""
-    kpk = mf_peak_slip(p, O_LON, fz)
-    apk = mf_peak_slip(p, O_LAT, fz)
+    kpk = mf_peak_slip(p, np.int64(O_LON), fz)
+    apk = mf_peak_slip(p, np.int64(O_LAT), fz)
     sx = kappa / kpk
     sy = alpha / apk
     rr = max(math.sqrt(sx * sx + sy * sy), RHO_MIN)
-    fx = mf_force(p, O_LON, rr * kpk, fz, mu * p[O_LON + MF_D] / p[P_TYRE_MU]) * (sx / rr)
-    fy = mf_force(p, O_LAT, rr * apk, fz, mu * p[O_LAT + MF_D] / p[P_TYRE_MU]) * (sy / rr)
+    fx = mf_force(p, np.int64(O_LON), rr * kpk, fz, mu * p[O_LON + MF_D] / p[P_TYRE_MU]) * (sx / rr)
+    fy = mf_force(p, np.int64(O_LAT), rr * apk, fz, mu * p[O_LAT + MF_D] / p[P_TYRE_MU]) * (sy / rr)
     return fx, fy
 
 
@@ -229,11 +229,11 @@ def linearise(p, x, v, ax, ay, mu, Ts, use_imu, secant, ref, Phi_out, Bxi_out, g
         a = x[2] if i < 2 else x[3]
         mu_lat = mu[i] * p[O_LAT + MF_D] / p[P_TYRE_MU]
         if secant:
-            cy[i] = mf_secant_stiffness(p, O_LAT, a, fz[i], mu_lat)
-            ck[i] = mf_secant_stiffness(p, O_LON, x[4 + i], fz[i], mu[i])
+            cy[i] = mf_secant_stiffness(p, np.int64(O_LAT), a, fz[i], mu_lat)
+            ck[i] = mf_secant_stiffness(p, np.int64(O_LON), x[4 + i], fz[i], mu[i])
         else:
-            cy[i] = mf_origin_stiffness(p, O_LAT, fz[i], mu_lat)
-            ck[i] = mf_origin_stiffness(p, O_LON, fz[i], mu[i])
+            cy[i] = mf_origin_stiffness(p, np.int64(O_LAT), fz[i], mu_lat)
+            ck[i] = mf_origin_stiffness(p, np.int64(O_LON), fz[i], mu[i])
         trr[i] = r * p[P_FRR] * fz[i]
     c_af = cy[0] + cy[1]
     c_ar = cy[2] + cy[3]
@@ -285,8 +285,11 @@ def linearise(p, x, v, ax, ay, mu, Ts, use_imu, secant, ref, Phi_out, Bxi_out, g
         Bxi[i, 1] += Phi[i, 3] * rear
     Bxi[2, 0] -= 1.0
     Bxi[3, 1] -= rear
-    Phi_out[:, :] = Phi
-    Bxi_out[:, :] = Bxi
+    for i in range(8):           # element by element: a slice assignment compiles numba's shape-error text
+        for j in range(8):
+            Phi_out[i, j] = Phi[i, j]
+        for j in range(6):
+            Bxi_out[i, j] = Bxi[i, j]
     g_out[:] = G0 @ c
     d_f, d_r = kinematic_steer_jit(x[0], x[1], x[2], x[3], v, lf, lr)     # geometry.kinematic_steer
     steer_out[0] = d_f
