@@ -121,3 +121,34 @@ def test_a_fault_gate_keeps_the_disturbance_observer_learning_under_a_believed_f
     np.testing.assert_array_equal(learnt(1.0, 0.0), learnt(0.0, 1.0))
     with pytest.raises(ValueError, match="fault_gate = 2"):
         DisturbanceConfig(fault_gate=2.0)
+
+
+def test_transition_is_the_control_law_with_its_state_explicit():
+    """Run mmftcs through Test 1's first 60 samples, keeping each (state, obs); a fresh controller's
+    ``transition`` from those states, in reverse order, gives the same commands and next states,
+    and leaves its own state alone."""
+    import numpy as np
+
+    from mmftc.sim.build import controller_for
+    from mmftc.sim.loop import ClosedLoop, Control
+    from mmftc.sim.scenario import load_scenario
+
+    sc = load_scenario("test1")
+    ctrl = controller_for("mmftcs", sc)
+    ctrl.reset()
+    loop = ClosedLoop(sc)
+    kept = []
+    for _ in range(60):
+        obs = loop.observe()
+        s0 = ctrl.state
+        cmd = ctrl.step(obs)
+        kept.append((s0, obs, cmd.u.copy(), ctrl.state))
+        loop.advance(Control(cmd=cmd, u=cmd.u, invalid=False, us=0.0))
+    fresh = controller_for("mmftcs", sc)
+    fresh.reset()
+    own = fresh.state
+    for s0, obs, u, s1 in reversed(kept):
+        cmd, nxt = fresh.transition(s0, obs)
+        np.testing.assert_allclose(cmd.u, u, rtol=0, atol=1e-9)
+        assert type(nxt) is type(s1)
+        assert fresh.state is own

@@ -266,3 +266,20 @@ class StatefulController:
 
     def restore(self, state: Any) -> None:
         self._state = state
+
+    def transition(self, state: Any, obs: Observation) -> tuple[Command, Any]:
+        """The control law with its state explicit, as Drake writes a discrete system:
+        ``(command, next_state)`` for the state ``state`` and the observation ``obs``.  It is a pure
+        function of its arguments (the state is immutable, and what the controller keeps beside
+        it is a cache of the design: Riccati schedules, solver workspaces, which change no answer),
+        so the same (state, obs) gives the same command, whatever ran before (to the QP solver's
+        tolerance: its workspace starts from the last working set).  ``step(obs)`` is this from
+        the controller's own state, which it then keeps; ``transition`` leaves that state as it
+        was."""
+        before = self._state
+        try:
+            self._state = state
+            cmd = self.step(obs)           # type: ignore[attr-defined]  # every subclass defines it
+            return cmd, self._state
+        finally:
+            self._state = before

@@ -36,6 +36,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -99,6 +100,19 @@ class _Noise:
     x_std: np.ndarray
     speed: float
     acceleration: float
+
+
+class Observed(NamedTuple):
+    """What ``ClosedLoop.observe`` found at t_k and ``advance`` applies the control step to."""
+
+    t: float
+    drive: Drive
+    fault: ActuatorFault
+    mode: int
+    """The true mode at t_k."""
+    sensed: Sensed
+    ref: np.ndarray
+    """R_r(k)."""
 
 
 class DelayLine:
@@ -328,7 +342,8 @@ class ClosedLoop:
         self.k = 0
         self.reason = ""
         self.t_div: float | None = None
-        self._now: tuple[float, Drive, ActuatorFault, int, Sensed, np.ndarray] | None = None
+        self._now: Observed | None = None
+        """The last ``observe``'s findings, until ``advance`` applies the step to them."""
         self.sensed: Sensed | None = None
         """The last ``observe``'s true and measured quantities (and ``ref``, ``true_mode``)."""
         self.ref: np.ndarray | None = None
@@ -364,7 +379,7 @@ class ClosedLoop:
                           ax=sensed.ax_m, ay=sensed.ay_m, mode_signal=mode, fault_signal=fault,
                           noise_scale=None if self.production is None else self.production.sensors.noise_scale,
                           x_noise_std=None if self.noise is None or self.production is not None else self.noise.x_std)
-        self._now = (t, drive, fault, mode, sensed, ref)
+        self._now = Observed(t, drive, fault, mode, sensed, ref)
         self.sensed, self.ref, self.true_mode = sensed, ref, mode
         return obs
 
