@@ -76,7 +76,9 @@ def plot_run(traj: Trajectory, path: str | os.PathLike, title: str | None = None
     path.parent.mkdir(parents=True, exist_ok=True)
     t = traj["t"]
     m = traj.meta
-    fig, axs = plt.subplots(3, 2, figsize=(11, 8.5), sharex=True, constrained_layout=True)
+    fig, axs = plt.subplots(3, 2, figsize=(11, 8.5), sharex=True)
+    # a fixed layout: constrained_layout costs ~0.4 s a figure, a third of a warm `mmftc run`
+    fig.subplots_adjust(left=0.075, right=0.985, bottom=0.065, top=0.935, wspace=0.2, hspace=0.1)
 
     ax = axs[0, 0]
     ax.plot(t, traj["gamma"], label=r"$\gamma$")
