@@ -136,3 +136,19 @@ def test_residual_features_are_measured_with_the_oracle_only(tmp_path, capsys):
     assert Calibration().controller == "oracle" and Calibration(features="tracking").controller == "mpc"
     with pytest.raises(ValueError, match="controller = 'mpc' is not allowed with the residual features"):
         recognition_study(ResidualFuzzyRecognizer.from_modeset(), "mpc")
+
+
+def test_bench_can_skip_the_child_process_measurements(monkeypatch, capsys):
+    """--no-campaign and --no-cold-start reach run_bench (here a stand-in that records them)."""
+    import mmftc.bench as b
+    seen = {}
+
+    def fake(repeat, quick=False, campaign=None, cold_start=True):
+        seen.update(repeat=repeat, quick=quick, campaign=campaign, cold_start=cold_start)
+        return {"campaign_speedup_2_workers": None}
+
+    monkeypatch.setattr(b, "run_bench", fake)
+    assert main(["bench", "--no-campaign", "--no-cold-start", "--repeat", "5"]) == 0
+    assert seen == {"repeat": 5, "quick": False, "campaign": False, "cold_start": False}
+    assert main(["bench", "--repeat", "5"]) == 0
+    assert seen["campaign"] is None and seen["cold_start"] is True

@@ -229,7 +229,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if args.json is not None:
         from mmftc.atomic import check_output_file
         check_output_file(args.json, "--json")
-    print_results(run_bench(args.repeat, quick=args.quick), args.json)
+    print_results(run_bench(args.repeat, quick=args.quick, campaign=False if args.no_campaign else None,
+                            cold_start=not args.no_cold_start), args.json)
     if args.json:
         print(f"wrote {args.json}")
     return 0
@@ -630,6 +631,10 @@ def build_parser() -> argparse.ArgumentParser:
     bn.add_argument("--json", default=None, help="also write them to this JSON file")
     bn.add_argument("--repeat", type=int, default=200)
     bn.add_argument("--quick", action="store_true", help="fewer sizes (for a smoke run)")
+    bn.add_argument("--no-campaign", action="store_true",
+                    help="skip campaign_speedup_2_workers (a 498-run campaign on 1 and 2 workers, ~1.5 min)")
+    bn.add_argument("--no-cold-start", action="store_true",
+                    help="skip cold_start_cpu_s / warm_start_cpu_s (two child runs, ~0.5 min)")
     bn.set_defaults(func=cmd_bench)
 
     cp = sub.add_parser("campaign", help="run a fault-injection campaign (a TOML spec) in parallel, resumable")
