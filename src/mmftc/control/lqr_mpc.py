@@ -58,7 +58,6 @@ from mmftc.vehicle.model import S_STEER, ModelParams, linearise_discretise, stee
 
 STATUS_OK, STATUS_FALLBACK = Status.OK, Status.FALLBACK
 
-_INF = INF
 
 
 def _diag(value, n: int, name: str) -> np.ndarray:
@@ -418,13 +417,12 @@ class LQRMPC:
         sx, su = qp.x_scale, qp.u_scale
         if magnitudes is None:
             sig, dhat = qp.sigma, qp.offset(delta_hat)
-            dbig = np.tile(sig * su, rho)
             q = qp.weights if mu >= 1.0 else self.config.weights(sig, self.vehicle.limits.rear_steer, mu)
         else:
             sig = np.maximum(np.asarray(magnitudes[0], dtype=float), self.config.min_sigma)
             dhat = np.asarray(magnitudes[1], dtype=float)
-            dbig = np.tile(sig * su, rho)
             q = self.config.weights(sig, self.vehicle.limits.rear_steer, mu)
+        dbig = np.tile(sig * su, rho)
         pr = prediction if prediction is not None else predict_free(model, xi0, rho,
                                                                     steer_map(self.vehicle.limits.rear_steer))
         # w = dbig * u_scaled + wconst
@@ -460,10 +458,10 @@ class LQRMPC:
         if n_slack:
             if lims is None:
                 lims = self.config.envelope.limits(self.vehicle, self.vehicle.tyre.mu, model.v)
-            lim_s = np.tile(np.minimum(np.asarray(lims, dtype=float) / sx, _INF), rho)
+            lim_s = np.tile(np.minimum(np.asarray(lims, dtype=float) / sx, INF), rho)
             Xs2 = Eu.reshape(8 * rho, n_u)                      # every predicted state
             x0f = (c + ref / sx).reshape(-1)                    # its scaled value at u = 0
-            inf_rows = np.full(8 * rho, _INF)
+            inf_rows = np.full(8 * rho, INF)
             blocks.append(np.hstack([Xs2, -qp.slack_map]))      # x - s <= lim
             blocks.append(np.hstack([Xs2, qp.slack_map]))       # x + s >= -lim
             bu += [lim_s - x0f, inf_rows]
@@ -474,7 +472,7 @@ class LQRMPC:
             H = Hs
             f = np.concatenate([f, np.full(n_slack, qp.slack_linear)])
         Acon = np.vstack(blocks)
-        b_hi = np.concatenate([hi_s, np.full(n_slack, _INF), *bu])
+        b_hi = np.concatenate([hi_s, np.full(n_slack, INF), *bu])
         b_lo = np.concatenate([lo_s, np.zeros(n_slack), *bl])
 
         z, status, iters = self.solve_qp(H, f, Acon, b_hi, b_lo)
