@@ -214,7 +214,8 @@ def test_the_step_carries_every_field_of_its_state_values():
 
     # BankController._step, reference_path and _Recognising.recognise name these
     assert [f.name for f in dataclasses.fields(BankControllerState)] == [
-        "observer", "recognizer", "weights", "steer_prev", "ref_prev", "disturbance", "u_last", "theta", "sent"]
+        "observer", "recognizer", "weights", "steer_prev", "ref_prev", "disturbance", "u_last", "theta", "sent",
+        "accel_prev"]
     # StuckFaultObserver.record, DisturbanceObserver.record
     assert [f.name for f in dataclasses.fields(ObserverState)] == ["delta_hat", "delta_raw", "equations", "pending"]
     assert [f.name for f in dataclasses.fields(DisturbanceState)] == ["d", "y", "pending", "waiting"]

@@ -35,7 +35,7 @@ from mmftc.control.bank import QP_METHODS, BankConfig, ControllerBank
 from mmftc.control.base import CONTROL_ERRORS, Command, Observation, StatefulController, Status, safe_hold
 from mmftc.control.disturbance import DisturbanceState
 from mmftc.control.envelope import BETA_LIM_MAX_DEG
-from mmftc.control.lqr_mpc import applied_commands, in_flight_commands
+from mmftc.control.lqr_mpc import StepModel, applied_commands, in_flight_commands
 from mmftc.control.observer import ObserverState
 from mmftc.control.registry import Param
 from mmftc.control.supervisor import SupervisorConfig, held_excess, held_prediction, supervise
@@ -106,6 +106,8 @@ BANK_PARAMS: tuple[Param, ...] = (
     _setting("observer_filter_gain", "observer.filter_gain", "first-order filter gain of the offset estimate", float,
              0.0, 1.0, lo_open=True),
     _setting("observer_S", "observer.S", "observer output weight (scaled)", float, 0.0, lo_open=True),
+    _setting("observer_slip_disturbance", "observer.slip_disturbance", "the observer predicts with the offset-free "
+             "tracking's slip-ratio disturbance (false: without; docs/recognizer.md, 'At the limit')", bool),
     _setting("loads_from_imu", "loads_from_imu", "linearise the tyres at the loads the measured accelerations imply",
           bool),
     _setting("stiffness", "stiffness", "tyre linearisation: secant F(x)/x or slope at the origin", str,
@@ -198,6 +200,9 @@ class BankControllerState:
     """Under an actuation delay D (``MPCConfig.delay_steps``): the last D + 1 commands sent, oldest
     first (the ones in flight and the one applied over the last period); None without a delay, or
     before the first sample."""
+    accel_prev: tuple[float, float] | None = None
+    """The measured accelerations (ax, ay) of the previous sample, the operating point the step
+    model of this sample's residuals was linearised at (``trust``); None before the first."""
 
 
 class BankController(StatefulController):
@@ -315,7 +320,8 @@ class BankController(StatefulController):
             d[2:] = 0.0
         new = BankControllerState(observer=state.observer, recognizer=state.recognizer, weights=state.weights,
                                   steer_prev=state.steer_prev, ref_prev=r, disturbance=state.disturbance,
-                                  u_last=state.u_last, theta=state.theta, sent=state.sent)
+                                  u_last=state.u_last, theta=state.theta, sent=state.sent,
+                                  accel_prev=state.accel_prev)
         return new, r[None, :] + self._preview_steps * d[None, :]
 
     def recognise(self, state: BankControllerState, obs: Observation, ost: ObserverState | None):
@@ -462,6 +468,15 @@ class BankController(StatefulController):
         info["supervisor_torque_step_limited"] = 1.0 if limited else 0.0
         return u
 
+    def _observer_model(self, model: StepModel, dst: DisturbanceState | None) -> StepModel:
+        """The step model the observer predicts with: the LQR-MPCs' (with the disturbance estimate),
+        or without its slip-ratio entries (``ObserverConfig.slip_disturbance`` false)."""
+        if dst is None or self.bank.config.observer.slip_disturbance:
+            return model
+        g = np.array(model.g, dtype=float)
+        g[4:8] -= dst.d[4:8]
+        return StepModel(Phi=model.Phi, B_xi=model.B_xi, g=g, v=model.v)
+
     def _step(self, obs: Observation):
         """The step of the module docstring; returns the command, its status, the info and the new
         state, its ``u_last`` the command (set by :meth:`step` only when the command is finite).
@@ -495,7 +510,7 @@ class BankController(StatefulController):
         # what the actuators apply over the coming period: this command, or under a delay one in flight
         u_in = u if sent is None else applied_commands(sent, self._delays, u)
         if ost is not None:
-            ost = self.bank.observer.record(ost, ctx.xi_measured, ctx.model, u_in)
+            ost = self.bank.observer.record(ost, ctx.xi_measured, self._observer_model(ctx.model, dst), u_in)
             info.update(zip(_DHAT_COLUMNS, np.asarray(dhat, dtype=float).tolist()))
         if dst is not None:
             dst = self.bank.disturbance.record(dst, ctx.xi_measured, ctx.model, u_in)
@@ -505,5 +520,6 @@ class BankController(StatefulController):
                                   steer_prev=state.steer_prev, ref_prev=state.ref_prev, disturbance=dst,
                                   u_last=np.array(u, dtype=float),
                                   theta=self._theta_next if self.supervisor.enabled else 1.0,
-                                  sent=None if sent is None else sent[1:] + (np.array(u, dtype=float),))
+                                  sent=None if sent is None else sent[1:] + (np.array(u, dtype=float),),
+                                  accel_prev=(float(obs.ax), float(obs.ay)))
         return u, status, info, new

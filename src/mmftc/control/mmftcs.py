@@ -31,13 +31,14 @@ from mmftc.control.supervisor import SupervisorConfig
 from mmftc.faults import MODES, NORMAL_MODE
 from mmftc.params import Vehicle
 from mmftc.recognizer import make_recognizer
-from mmftc.recognizer.recognizer import Recognition, Recognizer, Residual
+from mmftc.recognizer.recognizer import LimitGate, Recognition, Recognizer, Residual
 from mmftc.recognizer.estimator import EstimatorConfig
 from mmftc.recognizer.features import ResidualFeatureConfig
 from mmftc.recognizer.recognizer import MAGNITUDES, WEIGHTINGS
 from mmftc.recognizer.residual import EstimatingConfig, ResidualConfig
 
 _RES, _EST, _ESTG, _FZ = ResidualConfig(), EstimatorConfig(), EstimatingConfig(), ResidualFeatureConfig()
+_GATE = LimitGate()
 _SETTINGS: dict[str, dict[str, str]] = {"residual": {}, "estimating": {}, "fuzzy": {}}
 _RE, _E, _F = ("residual", "estimating"), ("estimating",), ("fuzzy",)
 """Per recognizer: each of its parameters and the field of its config it sets (filled by
@@ -173,6 +174,12 @@ class _Recognising(BankController):
               "by at most this share of what its tyre passes on per sample (0: no limit)", float, 0.0, 10.0),
         Param("supervisor_recovery_s", SupervisorConfig().recovery_s, "supervisor: after it stepped in, the "
               "controller's share of the command rises back to 1 over this time, s (0: at once)", float, 0.0, 60.0),
+        Param("limit_gate_start", _GATE.start, "residuals near the limit: grip use sqrt(ax^2+ay^2)/(mu g) below "
+              "which they are trusted fully", float, 0.0, 2.0),
+        Param("limit_gate_full", _GATE.full, "residuals near the limit: grip use from which their scales are "
+              "widened by limit_gate_widen", float, 0.0, 2.0, lo_open=True),
+        Param("limit_gate_widen", _GATE.widen, "residuals near the limit: the factor their scales are widened by "
+              "(1: no gate; docs/recognizer.md)", float, 1.0, 100.0),
     ) + RESIDUAL_PARAMS + ESTIMATE_PARAMS + FUZZY_PARAMS
 
     @classmethod
@@ -189,12 +196,15 @@ class _Recognising(BankController):
                  supervisor_recovery_s: float = SupervisorConfig().recovery_s,
                  supervisor_healthy_check: bool = SupervisorConfig().healthy_check,
                  supervisor_torque_step: float = SupervisorConfig().torque_step,
-                 supervisor_torque_share: float = SupervisorConfig().torque_share, **params):
+                 supervisor_torque_share: float = SupervisorConfig().torque_share,
+                 limit_gate_start: float = _GATE.start, limit_gate_full: float = _GATE.full,
+                 limit_gate_widen: float = _GATE.widen, **params):
         self.supervisor = SupervisorConfig(enabled=bool(supervisor), tolerance=float(supervisor_tolerance),
                                            recovery_s=float(supervisor_recovery_s),
                                            healthy_check=bool(supervisor_healthy_check),
                                            torque_step=float(supervisor_torque_step),
                                            torque_share=float(supervisor_torque_share))
+        self.limit_gate = LimitGate(float(limit_gate_start), float(limit_gate_full), float(limit_gate_widen))
         self.recognizer = _recognizer(recognizer, params, vehicle)
         self._scaled: dict[tuple[float, float], Recognizer] = {}
         self._noise_factors: dict[tuple, tuple[float, float]] = {}
@@ -205,24 +215,35 @@ class _Recognising(BankController):
     def initial_state(self):
         return replace(super().initial_state(), recognizer=self.recognizer.initial_state())
 
+    def trust(self, state, obs) -> float:
+        """The weight of this sample's residuals near the friction limit (``LimitGate.trust``), at
+        the operating point their step model was linearised at: the previous sample's measured
+        accelerations (a fault's own jerk at this sample does not hide it)."""
+        if self.limit_gate.widen == 1.0:      # the gate is off
+            return 1.0
+        ax, ay = state.accel_prev if state.accel_prev is not None else (obs.ax, obs.ay)
+        return self.limit_gate.trust(float(ax), float(ay), float(obs.mu))
+
     def recognise(self, state, obs, ost):
         residual = None
         steer_prev = state.steer_prev
         if ost is not None:
             u_prev = self.applied_prev(state, obs)     # what the actuators applied over the last period
+            trust = self.trust(state, obs)
             if getattr(self.recognizer, "reads_deliverable", False):
                 # the residual against what healthy actuators could have delivered of the command
                 u_ok = self.deliverable(state, u_prev)
-                residual = Residual(ost.delta_raw + u_prev - u_ok, u_ok, ost.delta_hat)
+                residual = Residual(ost.delta_raw + u_prev - u_ok, u_ok, ost.delta_hat, trust)
                 steer_prev = u_ok[:2]
             else:
-                residual = Residual(ost.delta_raw, u_prev, ost.delta_hat)
+                residual = Residual(ost.delta_raw, u_prev, ost.delta_hat, trust)
         rec, memory = self._recognizer_for(self._noise_scale(obs)).recognize(state.recognizer, obs, residual)
         weights, rec = self.blend_weights(state.weights, rec)
         # the new state from the old one's fields (the step's hot path: no dataclasses.replace)
         new = BankControllerState(observer=state.observer, recognizer=memory, weights=weights,
                                   steer_prev=steer_prev, ref_prev=state.ref_prev, disturbance=state.disturbance,
-                                  u_last=state.u_last, theta=state.theta, sent=state.sent)
+                                  u_last=state.u_last, theta=state.theta, sent=state.sent,
+                                  accel_prev=state.accel_prev)
         return new, rec
 
     def blend_weights(self, prev, rec):

@@ -46,6 +46,12 @@ class ObserverConfig:
     """a of the first-order filter, in (0, 1]; 1 is no filtering."""
     regularisation: float = 1e-6
     """Tikhonov weight on the scaled estimate (keeps the problem well posed)."""
+    slip_disturbance: bool = True
+    """Predict with the offset-free tracking's slip-ratio disturbance (``disturbance.py``) in the
+    step model, as the LQR-MPCs do.  False: without it, so that a wheel-spin disturbance learned
+    near the friction limit, where the model is wrong, is not read as motor offsets once the car is
+    back in the linear range (a torque offset and a slip-ratio disturbance are the same term of the
+    wheel's spin equation; docs/recognizer.md, "At the limit")."""
 
     def __post_init__(self) -> None:
         if not (isinstance(self.horizon, int) and self.horizon >= 1):

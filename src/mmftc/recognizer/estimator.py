@@ -125,7 +125,8 @@ class EstimatorState(NamedTuple):
     """The estimator's memory: the last ``window`` samples and the slope memory."""
 
     window: np.ndarray
-    """(window, 3, 6): [present, u/s, r/s] per actuator, newest first."""
+    """(window, 3, 6): [present, u/s, r/s] per actuator, newest first; ``present`` is the sample's
+    weight (its ``Residual.trust``; 0 once a restart dropped it)."""
     slope: np.ndarray
     """(6,) the slope dr/du of the last windows whose command moved (0 normal or an offset,
     sigma - 1 a loss of effectiveness, -1 stuck), in [-1, 0]."""
@@ -187,10 +188,11 @@ class FaultEstimator:
     def initial_state(self) -> EstimatorState:
         return EstimatorState(np.zeros((self.config.window, 3, 6)), np.zeros(6), np.zeros(6))
 
-    def update(self, state: EstimatorState, residual, u_cmd) -> EstimatorState:
-        """The state after one more sample (new arrays): the sample enters the window, and the
-        slope memory moves towards the window's slope as far as its command moved, g(X)."""
-        window = self.restart(self.push(state.window, residual, u_cmd))
+    def update(self, state: EstimatorState, residual, u_cmd, trust: float = 1.0) -> EstimatorState:
+        """The state after one more sample (new arrays): the sample enters the window (weighed by
+        ``trust``, ``Residual.trust``), and the slope memory moves towards the window's slope as far
+        as its command moved, g(X)."""
+        window = self.restart(self.push(state.window, residual, u_cmd, trust))
         return EstimatorState(window, *self.remember(state, window))
 
     def restart(self, window: np.ndarray) -> np.ndarray:
@@ -204,17 +206,18 @@ class FaultEstimator:
         a, dl, c = _fitted(self.sums(window))
         u0, r0 = window[0, 1], window[0, 2]
         pred = np.stack([np.zeros(6), a * u0, dl, c - u0])
-        changed = np.min((r0 - pred) ** 2, axis=0) > self.config.change
+        changed = np.min((r0 - pred) ** 2, axis=0) * window[0, 0] > self.config.change
         if changed.any():
             window = window.copy()
             window[1:, 0, changed] = 0.0
         return window
 
-    def push(self, window: np.ndarray, residual, u_cmd) -> np.ndarray:
-        """The window with one more sample (a new array)."""
+    def push(self, window: np.ndarray, residual, u_cmd, trust: float = 1.0) -> np.ndarray:
+        """The window with one more sample (a new array); its weight ``present`` is ``trust`` (1: a
+        sample the model explains as well as any, less where it is known to be wrong)."""
         out = np.empty_like(window)
         out[1:] = window[:-1]
-        out[0, 0] = 1.0
+        out[0, 0] = trust
         out[0, 1] = np.asarray(u_cmd, dtype=float) / self.scale
         out[0, 2] = np.asarray(residual, dtype=float) / self.scale
         return out

@@ -67,7 +67,7 @@ def recognize(window, memory_in, memory_out, design, dhat, u_now, out):
             a0 = sur / max(suu, TINY) if suu > TINY else 0.0
             a0 = min(max(a0, -1.0), 0.0)
             e0 = min(min(r0 * r0, (r0 - a0 * u0) ** 2), min((r0 - sr / n_) ** 2, (r0 - (su + sr) / n_ + u0) ** 2))
-            if e0 > chg:
+            if e0 * window[0, 0, i] > chg:
                 for j in range(1, W):
                     window[j, 0, i] = 0.0
                 w = wts[0] * window[0, 0, i]

@@ -23,6 +23,7 @@ import numpy as np
 import math
 
 from mmftc.faults import MODES, TYPICAL_MODES, FaultEstimate
+from mmftc.params import G
 from mmftc.recognizer.features import ResidualFeatureConfig, ResidualFeatures
 from mmftc.recognizer.fuzzy import FIS, MF, Rule, Variable
 from mmftc.recognizer.modeset import FEATURE_SETS, features_from, load_modeset, modeset_fis
@@ -38,6 +39,60 @@ class Residual:
     """The command u_d those deliveries answer to (the controller's previous command)."""
     delta_hat: np.ndarray | None = None
     """The observer's filtered offset estimate, what the stuck modes' controllers compensate."""
+    trust: float = 1.0
+    """How much this sample's residual counts as evidence, in (0, 1]: 1 where the control model
+    holds, less where it is known to be wrong (near the friction limit, :class:`LimitGate`).  A
+    recognizer weighs the sample's squared misfits by it: the same as widening its residual scales
+    by 1 / sqrt(trust) for this sample."""
+
+
+@dataclass(frozen=True)
+class LimitGate:
+    """How far the residuals are trusted near the friction limit (docs/recognizer.md, "At the limit").
+
+    The recognizers read a fault in what the control model does not explain, and near the friction
+    limit the model is known to be wrong: the tyres' combined slip, the wheels' load transfer in
+    transients and the inner wheels' near-zero loads make one-step residuals of several residual
+    scales on fault-free runs (measured on ``transients``' fault-free runs: the 95th percentile of
+    a scaled residual is about 0.6 below a lateral grip use of 0.2 and 3-6 above 0.4).  The grip
+    use is ``rho = sqrt(ax^2 + ay^2) / (mu g)`` from the accelerations measured at the previous
+    sample (the operating point the residual's step model was linearised at, so that a fault's own
+    jerk does not hide it) and the friction the controller is told; the residual scales are widened by
+
+        f(rho) = 1 + (widen - 1) clip((rho - start) / (full - start), 0, 1)
+
+    for that sample (the sample's ``trust`` is 1 / f^2).  ``widen = 1``: no gate."""
+
+    start: float = 0.4
+    """Grip use below which the residuals are trusted fully."""
+    full: float = 0.7
+    """Grip use from which they are widened by ``widen``."""
+    widen: float = 1.0
+    """The residual scales' factor from ``full`` on; 1 (the default): the gate is off.  5 with
+    ``observer_slip_disturbance = false`` is the measured alternative (docs/recognizer.md)."""
+
+    def __post_init__(self) -> None:
+        for n in ("start", "full", "widen"):
+            v = getattr(self, n)
+            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)):
+                raise ValueError(f"LimitGate.{n} = {v!r} is not allowed: must be a finite number")
+        if not (0.0 <= self.start < self.full <= 2.0):
+            raise ValueError(f"LimitGate.start = {self.start!r}, full = {self.full!r} are not allowed: "
+                             "must be 0 <= start < full <= 2")
+        if not (1.0 <= self.widen <= 100.0):
+            raise ValueError(f"LimitGate.widen = {self.widen!r} is not allowed: must be in [1, 100]")
+
+    def factor(self, ax: float, ay: float, mu: float) -> float:
+        """f(rho) at the measured accelerations (m/s^2) and friction."""
+        if self.widen == 1.0:
+            return 1.0
+        rho = math.hypot(ax, ay) / (max(mu, 1e-3) * G)
+        return 1.0 + (self.widen - 1.0) * min(max((rho - self.start) / (self.full - self.start), 0.0), 1.0)
+
+    def trust(self, ax: float, ay: float, mu: float) -> float:
+        """1 / f(rho)^2: the weight of this sample's residual."""
+        f = self.factor(ax, ay, mu)
+        return 1.0 / (f * f)
 
 
 @dataclass(frozen=True)

@@ -109,8 +109,9 @@ class ResidualRecognizer:
     def initial_state(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
         return ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
 
-    def degrees(self, state, residual, u_cmd):
-        """Matching degrees of the three hypotheses of each group, and the new smoothed misfits.
+    def degrees(self, state, residual, u_cmd, trust: float = 1.0):
+        """Matching degrees of the three hypotheses of each group, and the new smoothed misfits
+        (this sample's misfits weighed by ``trust``, ``Residual.trust``).
 
         Plain float arithmetic: six numbers a sample, where numpy's per-call overhead would be
         most of the cost."""
@@ -131,7 +132,7 @@ class ResidualRecognizer:
                 e[0] += (r[i] / sc) ** 2
                 e[1] += ((r[i] - (sig - 1.0) * u[i]) / sc) ** 2
                 e[2] += ((r[i] - dl) / sc) ** 2
-            En = tuple((1.0 - b) * E[h] + b * e[h] for h in range(3))
+            En = tuple((1.0 - b) * E[h] + b * trust * e[h] for h in range(3))
             lo = min(En)
             new.append(En)
             deg.append([prior[h] * math.exp(-0.5 * (En[h] - lo)) for h in range(3)])
@@ -140,7 +141,7 @@ class ResidualRecognizer:
     def recognize(self, state, obs, residual: Residual | None) -> tuple[Recognition, tuple]:
         if residual is None:
             return Recognition(lambdas=uniform_weights(), features=np.zeros(0), info={"residual": 0.0}), state
-        (ds, dm), state = self.degrees(state, residual.delta_raw, residual.u_cmd)
+        (ds, dm), state = self.degrees(state, residual.delta_raw, residual.u_cmd, residual.trust)
         theta = np.array([ds[s] * (max(dm[0], dm[1]) if m is None else dm[m])
                           for s, m in (_MODE_HYP[t] for t in MODES)])
         return Recognition(lambdas=normalise(theta), features=np.concatenate([residual.delta_raw, residual.u_cmd]),
@@ -329,7 +330,7 @@ class EstimatingRecognizer:
         dhat = residual.delta_hat if residual.delta_hat is not None else np.zeros(6)
         if self.compiled:
             return self._recognize_compiled(state, residual, dhat)
-        state = self.estimator.update(state, residual.delta_raw, residual.u_cmd)
+        state = self.estimator.update(state, residual.delta_raw, residual.u_cmd, residual.trust)
         sums = self.estimator.sums(state)
         fits = self.estimator.fits(sums, state)
         (ds, ms), (dm, mm) = self._groups(sums, fits, dhat, residual.u_cmd)
@@ -352,7 +353,7 @@ class EstimatingRecognizer:
 
     def _recognize_compiled(self, state: EstimatorState, residual: Residual, dhat):
         from mmftc.recognizer import fastestimate
-        window = self.estimator.push(state.window, residual.delta_raw, residual.u_cmd)
+        window = self.estimator.push(state.window, residual.delta_raw, residual.u_cmd, residual.trust)
         slope, info = np.empty(6), np.empty(6)
         theta = np.empty(len(MODES))
         sigma = np.empty((len(MODES), 6))
