@@ -67,13 +67,14 @@ def test_the_state_noise_axis_gives_test2_noises_sensors():
     assert noisy.scenario["sensors"] == want and "sensors" not in quiet.scenario
 
 
-def test_the_offset_noise_std_is_what_the_observer_makes_of_the_noise():
+@pytest.mark.parametrize("structure", ["joint", "decoupled"])
+def test_the_offset_noise_std_is_what_the_observer_makes_of_the_noise(structure):
     """StuckFaultObserver.offset_noise_std against a Monte Carlo of the observer's update itself:
-    x(k-1) and x(k) with Gaussian noise, the raw offset it estimates."""
+    x(k-1) and x(k) with Gaussian noise, the raw offset it estimates (both least-squares structures)."""
     from mmftc.control.lqr_mpc import step_model
     from mmftc.sim.build import controller_for
     sc = parse_scenario({**read_toml(shipped_dir() / "step-steer-20.toml"), "duration": 0.1})
-    bank = controller_for("mmftcs", sc).bank
+    bank = controller_for("mmftcs", sc, observer_structure=structure).bank
     obs = bank.observer
     m = step_model(np.zeros(8), 20.0, bank.static_params(1.0), sc.Ts)
     std = np.array([0.001, 0.002, 0.001, 0.001, 0.002, 0.002, 0.002, 0.002])

@@ -106,6 +106,8 @@ BANK_PARAMS: tuple[Param, ...] = (
     _setting("observer_filter_gain", "observer.filter_gain", "first-order filter gain of the offset estimate", float,
              0.0, 1.0, lo_open=True),
     _setting("observer_S", "observer.S", "observer output weight (scaled)", float, 0.0, lo_open=True),
+    _setting("observer_structure", "observer.structure", "the observer's least squares: joint (the paper's) or "
+             "decoupled (the motors from the slip ratios, then the steers)", str, choices=("joint", "decoupled")),
     _setting("observer_slip_disturbance", "observer.slip_disturbance", "the observer predicts with the offset-free "
              "tracking's slip-ratio disturbance (false: without; docs/recognizer.md, 'At the limit')", bool),
     _setting("loads_from_imu", "loads_from_imu", "linearise the tyres at the loads the measured accelerations imply",

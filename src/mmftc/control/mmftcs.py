@@ -87,9 +87,15 @@ ESTIMATE_PARAMS: tuple[Param, ...] = (
     _setting("estimate_memory", "memory", _E, _EST,
              "fault estimate: most information the slope memory lends a window whose "
              "command did not move (0: no memory)", float, 0.0, 1e6),
+    _setting("estimate_persistence", "persistence", _E, _EST,
+             "fault estimate: m0 of the persistence factor 1 - exp(-(m - 1)/m0) on a fitted reading from m "
+             "samples (0: off)", float, 0.0, 100.0),
     _setting("estimate_quality_power", "quality_power", _E, _ESTG,
              "fault estimate: power of the fit quality on a fitted variant's degree (0: quality ignored)",
              float, 0.0, 100.0),
+    _setting("estimate_variant_blend", "variant_blend", _E, _ESTG,
+             "fault estimate: a loss-of-effectiveness design weighs the typical and fitted variants' sigmas "
+             "by their degrees (false: the likelier one's)", bool),
     _setting("estimate_held_min", "held_min", _E, _ESTG,
              "fault estimate: evidence above which a stuck actuator is designed as stuck (sigma = 0); above 1: never",
              float, 0.0, 2.0),

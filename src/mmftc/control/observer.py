@@ -36,6 +36,13 @@ from mmftc.control.scaling import Scaling
 from mmftc.vehicle.model import S_STEER
 
 
+STRUCTURES = ("joint", "decoupled")
+_KAPPA = slice(4, 8)
+"""The slip-ratio rows of the outputs."""
+_MOTORS = slice(2, 6)
+"""The motors' columns of the offsets."""
+
+
 @dataclass(frozen=True)
 class ObserverConfig:
     horizon: int = 1
@@ -46,6 +53,13 @@ class ObserverConfig:
     """a of the first-order filter, in (0, 1]; 1 is no filtering."""
     regularisation: float = 1e-6
     """Tikhonov weight on the scaled estimate (keeps the problem well posed)."""
+    structure: str = "joint"
+    """How the offsets are solved for: ``"joint"`` (the paper's eqs. 19-20: one least squares over
+    all eight outputs and six offsets) or ``"decoupled"``: the motors' offsets from the four
+    slip-ratio equations alone (each wheel's spin is where its torque acts), then the steers'
+    from every equation with those offsets' effect taken out.  Jointly, a yaw-rate error the steer
+    column cannot explain (a steer that changes within the sample: a fault's onset or clearing)
+    is pushed onto a left-right torque difference the slip ratios do not show (docs/estimation.md)."""
     slip_disturbance: bool = True
     """Predict with the offset-free tracking's slip-ratio disturbance (``disturbance.py``) in the
     step model, as the LQR-MPCs do.  False: without it, so that a wheel-spin disturbance learned
@@ -54,6 +68,9 @@ class ObserverConfig:
     wheel's spin equation; docs/recognizer.md, "At the limit")."""
 
     def __post_init__(self) -> None:
+        if self.structure not in STRUCTURES:
+            raise ValueError(f"ObserverConfig.structure = {self.structure!r} is not allowed: must be one of "
+                             f"{', '.join(STRUCTURES)}")
         if not (isinstance(self.horizon, int) and self.horizon >= 1):
             raise ValueError(f"ObserverConfig.horizon = {self.horizon!r} is not allowed: must be an integer >= 1")
         if not (0.0 < self.filter_gain <= 1.0):
@@ -106,28 +123,64 @@ class StuckFaultObserver:
         resid = np.asarray(x, dtype=float) - (m.Phi @ xi + m.g + Mw @ u_d)
         eq = (Mw * su[None, :] / sx[:, None], resid / sx)
         eqs = (state.equations + (eq,))[-cfg.horizon:]
-        lhs = self._reg.copy()
-        rhs = np.zeros(6)
-        for Ms, rs in eqs:
-            lhs += cfg.S * Ms.T @ Ms
-            rhs += cfg.S * Ms.T @ rs
-        raw = (np.linalg.solve(lhs, rhs) * su).clip(-self.u_max, self.u_max)
+        raw = (self._solve(eqs) * su).clip(-self.u_max, self.u_max)
         new = state.delta_hat + cfg.filter_gain * (raw - state.delta_hat)
         return ObserverState(delta_hat=new, delta_raw=raw, equations=eqs, pending=None)
+
+    def _solve(self, eqs) -> np.ndarray:
+        """The scaled offsets that explain the window's equations best (``ObserverConfig.structure``)."""
+        cfg = self.config
+        if cfg.structure == "joint":
+            lhs = self._reg.copy()
+            rhs = np.zeros(6)
+            for Ms, rs in eqs:
+                lhs += cfg.S * Ms.T @ Ms
+                rhs += cfg.S * Ms.T @ rs
+            return np.linalg.solve(lhs, rhs)
+        # decoupled: the motors from the slip ratios, then the steers from all rows less the motors' part
+        lt = self._reg[_MOTORS, _MOTORS].copy()
+        rt = np.zeros(4)
+        for Ms, rs in eqs:
+            Mk = Ms[_KAPPA, _MOTORS]
+            lt += cfg.S * Mk.T @ Mk
+            rt += cfg.S * Mk.T @ rs[_KAPPA]
+        dt = np.linalg.solve(lt, rt)
+        ls = self._reg[:2, :2].copy()
+        rsum = np.zeros(2)
+        for Ms, rs in eqs:
+            Mst = Ms[:, :2]
+            ls += cfg.S * Mst.T @ Mst
+            rsum += cfg.S * Mst.T @ (rs - Ms[:, _MOTORS] @ dt)
+        return np.concatenate([np.linalg.solve(ls, rsum), dt])
+
+    def _gain(self, Ms: np.ndarray) -> np.ndarray:
+        """(6, 8) the linear map from one equation's scaled residual to the scaled offsets, where the
+        window holds ``horizon`` equations like it (their sum passes each residual through this)."""
+        cfg = self.config
+        h = cfg.horizon
+        if cfg.structure == "joint":
+            return np.linalg.solve(self._reg + cfg.S * h * Ms.T @ Ms, cfg.S * Ms.T)
+        Mk = Ms[_KAPPA, _MOTORS]
+        Kt = np.zeros((4, 8))
+        Kt[:, _KAPPA] = np.linalg.solve(self._reg[_MOTORS, _MOTORS] + cfg.S * h * Mk.T @ Mk, cfg.S * Mk.T)
+        Mst = Ms[:, :2]
+        Ks = np.linalg.solve(self._reg[:2, :2] + cfg.S * h * Mst.T @ Mst, cfg.S * Mst.T)
+        return np.vstack([Ks - h * Ks @ Ms[:, _MOTORS] @ Kt, Kt])
 
     def offset_noise_std(self, model: StepModel, x_std) -> np.ndarray:
         """(6) the standard deviation of the raw offset estimate (eq. 21, SI) that Gaussian noise of
         standard deviations ``x_std`` (8) on every measured state gives: each equation's residual
         carries the noise of x(k) and, through Phi, of x(k-1); the window's least squares passes it
-        on as ``lhs^-1 (S^2 sum M' C M) lhs^-1`` (equations taken as independent)."""
+        on as ``horizon K C K'`` with K the map from one equation's residual to the offsets
+        (``joint``: ``lhs^-1 S M'``; equations taken as independent)."""
         cfg = self.config
         sx, su = self._sx, self._su
         Ms = (model.B_xi + self.S) * su[None, :] / sx[:, None]
         Ps = model.Phi / sx[:, None] * sx[None, :]
         n = np.diag((np.asarray(x_std, dtype=float) / sx) ** 2)
         C = n + Ps @ n @ Ps.T
-        lhs_inv = np.linalg.inv(self._reg + cfg.S * cfg.horizon * Ms.T @ Ms)
-        cov = lhs_inv @ (cfg.S ** 2 * cfg.horizon * Ms.T @ C @ Ms) @ lhs_inv
+        K = self._gain(Ms)
+        cov = cfg.horizon * K @ C @ K.T
         return np.sqrt(np.maximum(np.diag(cov), 0.0)) * su
 
     def record(self, state: ObserverState, xi, model: StepModel, u_cmd) -> ObserverState:

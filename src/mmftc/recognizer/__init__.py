@@ -26,7 +26,8 @@ def make_recognizer(kind: str, actuated=None, **settings) -> Recognizer:
     if kind == "residual":
         return ResidualRecognizer(ResidualConfig(**settings), actuated=actuated)
     if kind == "estimating":
-        mine = {k: settings.pop(k) for k in ("fault_prior", "quality_power", "held_min") if k in settings}
+        fields = ("fault_prior", "quality_power", "held_min", "variant_blend")
+        mine = {k: settings.pop(k) for k in fields if k in settings}
         return EstimatingRecognizer(EstimatingConfig(estimator=EstimatorConfig(**settings), **mine),
                                     actuated=actuated)
     raise ValueError(f"recognizer = {kind!r} is not allowed: "

@@ -91,6 +91,12 @@ class EstimatorConfig:
     memory: float = 20.0
     """Most information the slope memory lends a window whose command did not move (scaled
     squared residual units, like the misfits); 0: no memory (each window judged alone)."""
+    persistence: float = 0.0
+    """m0 of the persistence factor ``1 - exp(-(m - 1) / m0)`` on the weight and magnitude of
+    "stuck at a value" (the sigma = 0 reading), m the samples in the actuator's window (since its
+    last restart): stuck read from one sample alone (m = 1) gets none, from two 1 - exp(-1/m0).
+    0: no such factor.  (On every fitted reading it cost Test 1 25 % of its RMS: an offset or a loss
+    of effectiveness read from the first sample is what compensates it at once.)"""
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.change) and self.change >= 0):
@@ -101,6 +107,9 @@ class EstimatorConfig:
                 raise ValueError(f"EstimatorConfig.{n} = {v!r} is not allowed: must be > 0")
         if not (isinstance(self.window, int) and 2 <= self.window <= 100):
             raise ValueError(f"EstimatorConfig.window = {self.window!r} is not allowed: must be an integer in 2..100")
+        if not (math.isfinite(self.persistence) and self.persistence >= 0):
+            raise ValueError(f"EstimatorConfig.persistence = {self.persistence!r} is not allowed: must be >= 0 "
+                             "(0: off)")
         if not (math.isfinite(self.memory) and self.memory >= 0):
             raise ValueError(f"EstimatorConfig.memory = {self.memory!r} is not allowed: must be >= 0 (0: no memory)")
         for n in ("smoothing", "prior", "stuck_prior"):
@@ -161,6 +170,9 @@ class Fits:
     """(6,) the information the slope memory lends this window, (1 - g(X)) min(info, memory)."""
     slope: np.ndarray
     """(6,) the remembered slope."""
+    persist: np.ndarray | None = None
+    """(6,) the persistence factor of the fitted hypotheses (``EstimatorConfig.persistence``);
+    None: 1."""
 
     def penalty(self, s) -> np.ndarray:
         """(6,) what the slope memory holds against a hypothesis predicting slope(s) ``s``."""
@@ -272,7 +284,16 @@ class FaultEstimator:
             slope = state.slope
         P = lend * (slope - np.stack([np.zeros(6), a, np.zeros(6), -np.ones(6)])) ** 2
         return Fits(E=E, D=D, a=a, delta=dl * self.scale, held=c * self.scale, X=X, P=P, Xm=X + lend,
-                    lend=lend, slope=slope)
+                    lend=lend, slope=slope, persist=self.persist(state))
+
+    def persist(self, state: EstimatorState | None) -> np.ndarray | None:
+        """(6,) ``1 - exp(-(m - 1) / m0)``, m the samples in each actuator's window; None where the
+        factor is off or there is no window."""
+        m0 = self.config.persistence
+        if m0 == 0.0 or state is None:
+            return None
+        m = (state.window[:, 0, :] > 0.0).sum(axis=0)
+        return 1.0 - np.exp(-np.maximum(m - 1.0, 0.0) / m0)
 
     def distinct(self, D):
         """g(D): 0 where a hypothesis cannot be told from normal, towards 1 where it clearly can."""
@@ -282,7 +303,7 @@ class FaultEstimator:
         """(4, 6) matching degrees of the hypotheses of each actuator, the largest 1."""
         cfg = self.config
         prior = np.array([1.0, cfg.prior, cfg.prior, cfg.stuck_prior])[:, None]
-        g = self.distinct(fits.D) * fits.quality
+        g = self.shrink(fits)
         g[NORMAL] = 1.0
         g[STUCK] *= self.distinct(fits.Xm)    # stuck: only where the command moved and w did not
         e = fits.E + fits.P
@@ -291,8 +312,12 @@ class FaultEstimator:
         return deg / deg.max(axis=0)
 
     def shrink(self, fits: Fits) -> np.ndarray:
-        """(4, 6) how much of a fitted magnitude to believe: g(D) times the fit's quality."""
-        return self.distinct(fits.D) * fits.quality
+        """(4, 6) how much of a fitted magnitude to believe: g(D) times the fit's quality (and, for
+        stuck at a value, the persistence factor where it is on)."""
+        g = self.distinct(fits.D) * fits.quality
+        if fits.persist is not None:
+            g[STUCK] *= fits.persist
+        return g
 
     def estimate(self, state: EstimatorState, fits: Fits | None = None) -> FaultEstimate:
         """The per-actuator estimate (kind, sigma, Delta, stuck flag, confidence)."""
@@ -348,6 +373,11 @@ class EstimateDesign(NamedTuple):
     active: np.ndarray
     """(6) which actuators the car has (a group's hypotheses are over those; an absent one keeps
     sigma 1, no offset)."""
+    persistence: float
+    """m0 of the fitted hypotheses' persistence factor (``EstimatorConfig.persistence``; 0 off)."""
+    variant_blend: float
+    """1: a group's loss-of-effectiveness design takes the typical and the fitted variants' sigmas
+    weighted by their degrees; 0: the likelier variant's (``EstimatingConfig.variant_blend``)."""
 
 
 class EstimateOut(NamedTuple):

@@ -34,7 +34,7 @@ def recognize(window, memory_in, memory_out, design, dhat, u_now, out):
     slope_in, info_in = memory_in
     slope_out, info_out = memory_out
     (wts, scales, b, d0, mem, ev, chg, p_fit, p_held, p_typ, qpow, held_min, typ_sigma, typ_delta, mode_hyp,
-     active) = design
+     active, m0, vblend) = design
     theta, sig_out, dl_out, kind_out, est_sig, est_dl, conf_out = out
     W = window.shape[0]
     E = np.empty((4, 6))
@@ -48,6 +48,7 @@ def recognize(window, memory_in, memory_out, design, dhat, u_now, out):
     slopeA = np.empty(6)
     P = np.empty((4, 6))
     S = np.zeros((6, 6))
+    persist = np.ones(6)
     for i in range(6):
         for j in range(W):
             w = wts[j] * window[j, 0, i]
@@ -77,6 +78,12 @@ def recognize(window, memory_in, memory_out, design, dhat, u_now, out):
                 S[i, 3] = w * r0
                 S[i, 4] = w * u0 * r0
                 S[i, 5] = w * r0 * r0
+        if m0 > 0.0:      # the persistence factor: the samples in the window since its last restart
+            m = 0
+            for j in range(W):
+                if window[j, 0, i] > 0.0:
+                    m += 1
+            persist[i] = 1.0 - math.exp(-max(m - 1.0, 0.0) / m0)
         n, su, suu, sr, sur, srr = S[i, 0], S[i, 1], S[i, 2], S[i, 3], S[i, 4], S[i, 5]
         n_ = max(n, TINY)
         ai = sur / max(suu, TINY) if suu > TINY else 0.0
@@ -128,7 +135,7 @@ def recognize(window, memory_in, memory_out, design, dhat, u_now, out):
         top = 0.0
         for h in range(4):
             q = 1.0 if h == 0 else D[h, i] / max(D[h, i] + E[h, i], TINY)
-            gd = _g(D[h, i], d0) * q
+            gd = _g(D[h, i], d0) * q * (persist[i] if h == 3 else 1.0)
             shrink[h, i] = gd
             g = 1.0 if h == 0 else gd
             if h == 3:
@@ -165,6 +172,7 @@ def recognize(window, memory_in, memory_out, design, dhat, u_now, out):
         e_n = e_tl = d_tl = e_ts = d_ts = e_fl = d_fl = e_fs = d_fs = p_tl = p_ts = 0.0
         all_off = True
         gx = 1.0
+        pm = 1.0          # the persistence of the group's actuators read stuck at a value: the least
         for i in range(i0, i1):
             if not active[i]:
                 continue
@@ -187,11 +195,12 @@ def recognize(window, memory_in, memory_out, design, dhat, u_now, out):
                 d_fs += D[3, i]
                 all_off = False
                 gx = min(gx, _g(Xm[i], d0))
+                pm = min(pm, persist[i])
         e_tl = b * e_tl + p_tl
         d_tl *= b
         e_ts = b * e_ts + p_ts
         d_ts *= b
-        p_fs = p_fit if all_off else p_held * gx
+        p_fs = p_fit if all_off else p_held * gx * pm
         e_min = min(min(min(e_n, e_tl), min(e_ts, e_fl)), e_fs)
         t_l = p_typ * _g(d_tl, d0) * math.exp(-0.5 * ev * (e_tl - e_min))
         f_l = p_fit * _g(d_fl, d0) * math.exp(-0.5 * ev * (e_fl - e_min)) * (d_fl / max(d_fl + e_fl, TINY)) ** qpow
@@ -203,7 +212,11 @@ def recognize(window, memory_in, memory_out, design, dhat, u_now, out):
         for i in range(i0, i1):
             if not active[i]:
                 continue
-            gsig[gi, 1, i] = sig if t_l >= f_l else 1.0 + shrink[1, i] * a[i]
+            if vblend > 0.0:      # the two variants' sigmas weighted by their degrees
+                wt = t_l / max(t_l + f_l, TINY)
+                gsig[gi, 1, i] = wt * sig + (1.0 - wt) * (1.0 + shrink[1, i] * a[i])
+            else:
+                gsig[gi, 1, i] = sig if t_l >= f_l else 1.0 + shrink[1, i] * a[i]
             if t_s >= f_s:
                 gdl[gi, 2, i] = dhat[i]
             elif deg[2, i] >= deg[3, i] or deg[0, i] >= deg[3, i]:

@@ -178,6 +178,13 @@ class EstimatingConfig:
     slope memory: without them a sigma = 0 design, which stops moving the actuator, confirmed
     itself in closed loop (docs/estimation.md measures both)."""
 
+    variant_blend: bool = False
+    """A group's loss-of-effectiveness design: the typical (Table 2's sigma on every actuator) and
+    the fitted (per actuator) variants' sigmas weighted by their degrees (True), or the likelier
+    variant's alone (False).  Where the two are about equally likely the hard choice flips between
+    designs sample to sample (a motor stuck in a lane change: sigma 0.1 on all four motors, then
+    0 on the stuck one and 1 on the others), and the torque command with it (docs/estimation.md)."""
+
     def __post_init__(self) -> None:
         if not (math.isfinite(self.held_min) and self.held_min >= 0.0):
             raise ValueError(f"EstimatingConfig.held_min = {self.held_min!r} is not allowed: must be >= 0 "
@@ -235,7 +242,8 @@ class EstimatingRecognizer:
             self.estimator.weights, self.estimator.scale, float(ec.smoothing), float(ec.distinct), float(ec.memory),
             float(ec.evidence), float(ec.change), float(ec.prior), float(ec.stuck_prior),
             float(self.config.fault_prior), float(self.config.quality_power), float(self.config.held_min),
-            np.array([t[0] for t in _TYPICAL]), np.array([t[1] for t in _TYPICAL]), hyp, self._active)
+            np.array([t[0] for t in _TYPICAL]), np.array([t[1] for t in _TYPICAL]), hyp, self._active,
+            float(ec.persistence), 1.0 if self.config.variant_blend else 0.0)
         """The settings the compiled kernel reads (``fastestimate.EstimateDesign``)."""
 
     def noise_factors(self, offset_std) -> tuple[float, float]:
@@ -294,6 +302,8 @@ class EstimatingRecognizer:
             e_fs = float(np.where(off, EP[OFFSET, idx], EP[STUCK, idx]).sum())
             d_fs = float(np.where(off, fits.D[OFFSET, idx], fits.D[STUCK, idx]).sum())
             p_fs = p_fit if off.all() else p_held * float(np.min(g(fits.Xm[idx][~off])))
+            if fits.persist is not None and not off.all():    # the persistence of those read stuck at a value
+                p_fs *= float(np.min(fits.persist[idx][~off]))
             e_min = min(e_n, e_tl, e_ts, e_fl, e_fs)
             ev = est.config.evidence
             deg = lambda p, d, e, ev=ev, e_min=e_min: p * float(g(d)) * math.exp(-0.5 * ev * (e - e_min))  # noqa: E731
@@ -301,7 +311,10 @@ class EstimatingRecognizer:
             t_l, f_l = deg(p_typ, d_tl, e_tl), deg(p_fit, d_fl, e_fl) * _q(d_fl, e_fl) ** qp
             t_s, f_s = deg(p_typ, d_ts, e_ts), deg(p_fs, d_fs, e_fs) * _q(d_fs, e_fs) ** qp
             k = len(idx)
-            if t_l >= f_l:
+            if self.config.variant_blend:     # the two variants' sigmas weighted by their degrees
+                wt = t_l / max(t_l + f_l, 1e-12)
+                loe = (wt * sig + (1.0 - wt) * (1.0 + shrink[LOE, idx] * fits.a[idx]), np.zeros(k))
+            elif t_l >= f_l:
                 loe = (np.full(k, sig), np.zeros(k))
             else:
                 loe = (1.0 + shrink[LOE, idx] * fits.a[idx], np.zeros(k))
