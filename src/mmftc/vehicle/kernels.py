@@ -172,10 +172,25 @@ def quasi_static_roll_moment(p, ay):
 
 # --- ZOH (model.zoh_integral) ----------------------------------------------------------------
 @njit(cache=True)
+def _matmul(X, Y, out):
+    """out = X Y (out apart from X and Y), each entry summed over k in order.  Loops, not ``@``:
+    numba's matrix product compiles its BLAS wrappers (``dot_2_mm``, ``dot_2_mv``, ``dot_3``), 1.5-3 s
+    of the cold start, for products of 8 x 8 matrices (docs/performance.md, "What it compiles").
+    They cost the call about 1 us more than BLAS (``linearise`` 7.9 against 6.8 us)."""
+    for i in range(X.shape[0]):
+        for j in range(Y.shape[1]):
+            s = 0.0
+            for k in range(X.shape[1]):
+                s += X[i, k] * Y[k, j]
+            out[i, j] = s
+
+
+@njit(cache=True)
 def zoh(A, Ts):
     """(Phi, Gamma0) = (e^{A Ts}, integral_0^Ts e^{A t} dt) by scaling and squaring: the Taylor
     series of Gamma0 over h = Ts / 2^s with ||A h||_1 <= 1/2 (16 terms: truncation below 1e-19),
-    then Gamma(2h) = (I + Phi(h)) Gamma(h), Phi(2h) = Phi(h)^2."""
+    then Gamma(2h) = (I + Phi(h)) Gamma(h), Phi(2h) = Phi(h)^2.  Element loops throughout (no
+    array expressions, ``np.eye`` or ``@``: each compiles machinery of its own)."""
     n = A.shape[0]
     norm = 0.0
     for j in range(n):
@@ -187,18 +202,35 @@ def zoh(A, Ts):
     while norm * Ts / 2.0 ** s > 0.5:
         s += 1
     h = Ts / 2.0 ** s
-    Ah = A * h
-    eye = np.eye(n)
-    term = eye.copy()
-    Gm = eye.copy()
+    Ah = np.empty((n, n))
+    term = np.zeros((n, n))      # the series' k-th term (A h)^k / (k + 1)!, from I
+    Gm = np.zeros((n, n))
+    tmp = np.empty((n, n))
+    Phi = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            Ah[i, j] = A[i, j] * h
+        term[i, i] = 1.0
+        Gm[i, i] = 1.0
     for k in range(1, 17):
-        term = term @ Ah / (k + 1.0)
-        Gm += term
-    Gm *= h
-    Phi = eye + A @ Gm
+        _matmul(term, Ah, tmp)
+        for i in range(n):
+            for j in range(n):
+                term[i, j] = tmp[i, j] / (k + 1.0)
+                Gm[i, j] += term[i, j]
+    for i in range(n):
+        for j in range(n):
+            Gm[i, j] *= h
+    _matmul(A, Gm, Phi)
+    for i in range(n):
+        Phi[i, i] += 1.0
     for _ in range(s):
-        Gm = Gm + Phi @ Gm
-        Phi = Phi @ Phi
+        _matmul(Phi, Gm, tmp)
+        for i in range(n):
+            for j in range(n):
+                Gm[i, j] += tmp[i, j]
+        _matmul(Phi, Phi, tmp)
+        Phi, tmp = tmp, Phi
     return Phi, Gm
 
 
@@ -277,20 +309,28 @@ def linearise(p, x, v, ax, ay, mu, Ts, use_imu, secant, ref, Phi_out, Bxi_out, g
     for i in range(4):
         fx = ck[i] * x[4 + i]
         f[4 + i] = r * (0.0 - trr[i]) / (J * v) - r * r * fx / (J * v) - 4.0 * (1.0 + x[4 + i]) * fx / (m * v)
-    c = f - A @ x
+    c = np.empty(8)
+    for i in range(8):
+        s = 0.0
+        for k in range(8):
+            s += A[i, k] * x[k]
+        c[i] = f[i] - s
     Phi, G0 = zoh(A, Ts)
-    Bxi = G0 @ B
+    _matmul(G0, B, Bxi_out)
     for i in range(8):       # Phi S - S + G0 B, S mapping delta_f -> alpha_f, delta_r -> alpha_r
-        Bxi[i, 0] += Phi[i, 2]
-        Bxi[i, 1] += Phi[i, 3] * rear
-    Bxi[2, 0] -= 1.0
-    Bxi[3, 1] -= rear
-    for i in range(8):           # element by element: a slice assignment compiles numba's shape-error text
+        Bxi_out[i, 0] += Phi[i, 2]
+        Bxi_out[i, 1] += Phi[i, 3] * rear
+    Bxi_out[2, 0] -= 1.0
+    Bxi_out[3, 1] -= rear
+    # element by element, as everywhere here: a slice assignment (``g_out[:] = ...``) compiles
+    # numba's shape-error text (its string machinery, about 1.5 s), ``@`` its BLAS wrappers
+    for i in range(8):
+        s = 0.0
+        for k in range(8):
+            s += G0[i, k] * c[k]
+        g_out[i] = s
         for j in range(8):
             Phi_out[i, j] = Phi[i, j]
-        for j in range(6):
-            Bxi_out[i, j] = Bxi[i, j]
-    g_out[:] = G0 @ c
     d_f, d_r = kinematic_steer_jit(x[0], x[1], x[2], x[3], v, lf, lr)     # geometry.kinematic_steer
     steer_out[0] = d_f
     steer_out[1] = d_r * rear
