@@ -48,7 +48,7 @@ def recognize(window, memory_in, memory_out, design, dhat, u_now, out):
     slopeA = np.empty(6)
     P = np.empty((4, 6))
     S = np.zeros((6, 6))
-    persist = np.ones(6)
+    persist = np.empty(6)     # np.empty throughout: each other allocator (np.ones, 3-D) compiles on its own
     for i in range(6):
         for j in range(W):
             w = wts[j] * window[j, 0, i]
@@ -78,6 +78,7 @@ def recognize(window, memory_in, memory_out, design, dhat, u_now, out):
                 S[i, 3] = w * r0
                 S[i, 4] = w * u0 * r0
                 S[i, 5] = w * r0 * r0
+        persist[i] = 1.0
         if m0 > 0.0:      # the persistence factor: the samples in the window since its last restart
             m = 0
             for j in range(W):
@@ -162,8 +163,12 @@ def recognize(window, memory_in, memory_out, design, dhat, u_now, out):
             est_dl[i] = held[i]
     # the two groups' hypotheses (normal, LoE, stuck): degrees and magnitudes
     gdeg = np.empty((2, 3))
-    gsig = np.ones((2, 3, 6))
-    gdl = np.zeros((2, 3, 6))
+    gsig = np.empty((3, 6))      # per hypothesis (normal, LoE, stuck) and actuator; its group from its index
+    gdl = np.empty((3, 6))
+    for h in range(3):
+        for i in range(6):
+            gsig[h, i] = 1.0
+            gdl[h, i] = 0.0
     for gi in range(2):
         i0 = 0 if gi == 0 else 2
         i1 = 2 if gi == 0 else 6
@@ -214,18 +219,18 @@ def recognize(window, memory_in, memory_out, design, dhat, u_now, out):
                 continue
             if vblend > 0.0:      # the two variants' sigmas weighted by their degrees
                 wt = t_l / max(t_l + f_l, TINY)
-                gsig[gi, 1, i] = wt * sig + (1.0 - wt) * (1.0 + shrink[1, i] * a[i])
+                gsig[1, i] = wt * sig + (1.0 - wt) * (1.0 + shrink[1, i] * a[i])
             else:
-                gsig[gi, 1, i] = sig if t_l >= f_l else 1.0 + shrink[1, i] * a[i]
+                gsig[1, i] = sig if t_l >= f_l else 1.0 + shrink[1, i] * a[i]
             if t_s >= f_s:
-                gdl[gi, 2, i] = dhat[i]
+                gdl[2, i] = dhat[i]
             elif deg[2, i] >= deg[3, i] or deg[0, i] >= deg[3, i]:
-                gdl[gi, 2, i] = shrink[2, i] * dlt[i]
+                gdl[2, i] = shrink[2, i] * dlt[i]
             elif shrink[3, i] * _g(X[i], d0) >= held_min:
-                gsig[gi, 2, i] = 0.0
-                gdl[gi, 2, i] = held[i]
+                gsig[2, i] = 0.0
+                gdl[2, i] = held[i]
             else:
-                gdl[gi, 2, i] = shrink[3, i] * (held[i] - u_now[i])
+                gdl[2, i] = shrink[3, i] * (held[i] - u_now[i])
     for t in range(8):
         hs = mode_hyp[t, 0]
         hm = mode_hyp[t, 1]
@@ -236,7 +241,6 @@ def recognize(window, memory_in, memory_out, design, dhat, u_now, out):
             hm_deg = gdeg[1, hm]
         theta[t] = gdeg[0, hs] * hm_deg
         for i in range(6):
-            gi = 0 if i < 2 else 1
             h = hs if i < 2 else hm
-            sig_out[t, i] = gsig[gi, h, i]
-            dl_out[t, i] = gdl[gi, h, i]
+            sig_out[t, i] = gsig[h, i]
+            dl_out[t, i] = gdl[h, i]
