@@ -256,10 +256,11 @@ def test_commonroad_step_20_mpc_tracks_the_yaw_rate_without_steady_error(step_ru
 
 
 def test_commonroad_step_20_mmftcs_tracks_the_yaw_rate_without_steady_error(step_runs):
-    """mmftcs reads the plant's missing drag as stuck motors (a false detection); with its
-    disturbance estimate learning on under that belief (``disturbance_fault_gate`` 1, implied on a
-    foreign plant) the mismatch is absorbed all the same: 0.0026 (0.0218 with it held)."""
+    """With the commissioning time implied on a car that is not the model (``recognizer_holdoff_s``
+    1.5) the disturbance estimate learns the plant's missing drag before the recognizer reads
+    anything, and nothing is read as a fault: steady error 0.0027, as mpc's (docs/interop.md)."""
     assert step_runs["mmftcs"][0]["yaw_rate_steady_error"] < 0.02
+    assert step_runs["mmftcs"][0]["false_detection_share"] <= 0.05
 
 
 def test_a_foreign_plant_implies_the_slip_target_weight_and_mmftcs_own_plant_does_not():

@@ -180,6 +180,10 @@ class _Recognising(BankController):
               "by at most this share of what its tyre passes on per sample (0: no limit)", float, 0.0, 10.0),
         Param("supervisor_recovery_s", SupervisorConfig().recovery_s, "supervisor: after it stepped in, the "
               "controller's share of the command rises back to 1 over this time, s (0: at once)", float, 0.0, 60.0),
+        Param("recognizer_holdoff_s", 0.0, "commissioning: for the first this many seconds of a run the "
+              "residuals weigh nothing (the car is taken healthy while the offset-free tracking learns what "
+              "the model gets wrong about it; implied on a car that is not the model, docs/interop.md)",
+              float, 0.0, 60.0),
         Param("limit_gate_start", _GATE.start, "residuals near the limit: grip use sqrt(ax^2+ay^2)/(mu g) below "
               "which they are trusted fully", float, 0.0, 2.0),
         Param("limit_gate_full", _GATE.full, "residuals near the limit: grip use from which their scales are "
@@ -204,13 +208,14 @@ class _Recognising(BankController):
                  supervisor_torque_step: float = SupervisorConfig().torque_step,
                  supervisor_torque_share: float = SupervisorConfig().torque_share,
                  limit_gate_start: float = _GATE.start, limit_gate_full: float = _GATE.full,
-                 limit_gate_widen: float = _GATE.widen, **params):
+                 limit_gate_widen: float = _GATE.widen, recognizer_holdoff_s: float = 0.0, **params):
         self.supervisor = SupervisorConfig(enabled=bool(supervisor), tolerance=float(supervisor_tolerance),
                                            recovery_s=float(supervisor_recovery_s),
                                            healthy_check=bool(supervisor_healthy_check),
                                            torque_step=float(supervisor_torque_step),
                                            torque_share=float(supervisor_torque_share))
         self.limit_gate = LimitGate(float(limit_gate_start), float(limit_gate_full), float(limit_gate_widen))
+        self.holdoff_s = float(recognizer_holdoff_s)
         self.recognizer = _recognizer(recognizer, params, vehicle)
         self._scaled: dict[tuple[float, float], Recognizer] = {}
         self._noise_factors: dict[tuple, tuple[float, float]] = {}
@@ -222,9 +227,12 @@ class _Recognising(BankController):
         return replace(super().initial_state(), recognizer=self.recognizer.initial_state())
 
     def trust(self, state, obs) -> float:
-        """The weight of this sample's residuals near the friction limit (``LimitGate.trust``), at
-        the operating point their step model was linearised at: the previous sample's measured
-        accelerations (a fault's own jerk at this sample does not hide it)."""
+        """The weight of this sample's residuals: 0 in the first ``recognizer_holdoff_s`` of a run;
+        then near the friction limit ``LimitGate.trust`` at the operating point their step model
+        was linearised at, the previous sample's measured accelerations (a fault's own jerk at
+        this sample does not hide it); 1 elsewhere."""
+        if float(obs.t) < self.holdoff_s:      # commissioning: the car is taken healthy
+            return 0.0
         if self.limit_gate.widen == 1.0:      # the gate is off
             return 1.0
         ax, ay = state.accel_prev if state.accel_prev is not None else (obs.ax, obs.ay)

@@ -13,7 +13,12 @@ give:
   and ``disturbance_fault_gate`` 1 (the disturbance estimate keeps learning the plant's mismatch
   while a fault is believed, instead of freezing it in with a fault read from it).
   docs/interop.md ("What the controllers do on it") has the measurements behind both and why
-  mmftc's own plant keeps the defaults.
+  mmftc's own plant keeps the defaults;
+- where the car is not the one the controllers are designed on (another preset in
+  ``[controller] vehicle``, or a plant not of the model's family, :func:`model_is_car`),
+  :data:`MISMATCH_PARAMS`: ``recognizer_holdoff_s`` 1.5, a commissioning time in which the
+  recognizer takes the car healthy while the offset-free tracking learns it (docs/interop.md,
+  "Commissioning").
 """
 
 from __future__ import annotations
@@ -28,6 +33,22 @@ FOREIGN_SLIP_TARGET_WEIGHT = 0.01
 FOREIGN_PLANT_PARAMS = {"slip_target_weight": FOREIGN_SLIP_TARGET_WEIGHT, "disturbance_fault_gate": 1.0}
 """What a controller is built with on a plant not of the model's family (each only where the
 controller has it, and not given)."""
+
+
+MISMATCH_HOLDOFF_S = 1.5
+"""``recognizer_holdoff_s`` of a recognising controller on a car that is not its design car (chosen
+on ``campaigns/mismatch.toml``; docs/interop.md, "Commissioning")."""
+MISMATCH_PARAMS = {"recognizer_holdoff_s": MISMATCH_HOLDOFF_S}
+"""What a controller is built with where the car it drives is not the one it is designed on: another
+preset (``[controller] vehicle``) or a plant not of the model's family (each only where the
+controller has it, and not given)."""
+
+
+def model_is_car(scenario: Scenario) -> bool:
+    """Whether the controllers are designed on the car they drive: the model's family
+    (:func:`plant_is_model`) and no other ``[controller] vehicle``."""
+    cv = scenario.controller_vehicle
+    return plant_is_model(scenario) and (cv is None or cv == scenario.vehicle)
 
 
 def plant_is_model(scenario: Scenario) -> bool:
@@ -45,6 +66,8 @@ def scenario_params(name: str, scenario: Scenario) -> dict:
     out: dict = {}
     if not plant_is_model(scenario):
         out.update({k: v for k, v in FOREIGN_PLANT_PARAMS.items() if k in have})
+    if not model_is_car(scenario):
+        out.update({k: v for k, v in MISMATCH_PARAMS.items() if k in have})
     if not set(_DELAY_PARAMS) <= have:
         return out
     d = scenario.delay_steps
