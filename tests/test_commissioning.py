@@ -58,3 +58,16 @@ def test_a_holdoff_out_of_range_is_refused(bad):
     from mmftc.errors import UserInputError
     with pytest.raises(UserInputError, match="recognizer_holdoff_s"):
         controller_for("mmftcs", load_scenario("step-steer-20"), recognizer_holdoff_s=bad)
+
+
+def test_the_fuzzy_features_keep_their_memory_for_a_sample_of_no_trust():
+    from mmftc.recognizer.features import ResidualFeatures
+    f = ResidualFeatures()
+    s0 = f.initial_state()
+    r, u = np.r_[0.01, 0, 50, 0, 0, 0], np.r_[0.02, 0, 100, 100, 100, 100]
+    _, kept = f.update(s0, r, u, 0.0)
+    assert kept == s0
+    a, sa = f.update(s0, r, u)
+    b, sb = f.update(s0, r, u, 1.0)
+    np.testing.assert_array_equal(a, b) and None
+    assert sa == sb

@@ -179,8 +179,10 @@ class ResidualFeatures:
         ms, mm = self.group_degrees(state)
         return coordinate(ms), coordinate(mm)
 
-    def update(self, state, residual, u_cmd) -> tuple[np.ndarray, tuple]:
-        """The features after one more sample, and the new state."""
+    def update(self, state, residual, u_cmd, trust: float = 1.0) -> tuple[np.ndarray, tuple]:
+        """The features after one more sample, and the new state.  ``trust`` (``Residual.trust``,
+        in [0, 1]) weighs the sample in every smoothing (b -> b trust, the weighted form of the
+        exponential filter): 0 leaves the memory as it was."""
         r = np.asarray(residual, dtype=float)
         u = np.asarray(u_cmd, dtype=float)
         if r.shape != (6,) or u.shape != (6,):
@@ -195,13 +197,13 @@ class ResidualFeatures:
             e = (eN, eL, eS)
             m = degrees(g[:3], g[3], float(c.fault_prior), float(c.distinct))
             held = max(range(3), key=m.__getitem__)
-            b = 1.0 if e[held] > change * n else b0
+            b = (1.0 if e[held] > change * n else b0) * trust
             E = tuple((1.0 - b) * g[h] + b * e[h] for h in range(3))
             D = (1.0 - b) * g[3] + b * dL
             # the noise: one actuator's squared residual about the best reading, each sample's
             # share capped at the change threshold (a change is not noise); a plain mean at first
-            count = g[5] + 1.0
-            a = max(gain, 1.0 / count) if gain > 0.0 else 0.0
+            count = g[5] + trust
+            a = (max(gain, 1.0 / count) if gain > 0.0 and count > 0.0 else 0.0) * trust
             best = min(e) / n * var
             var = max(floor, (1.0 - a) * var + a * min(best, change * var))
             off = tuple((1.0 - b) * g[6 + j] + b * float(r[i]) for j, i in enumerate(range(i0, i1)))

@@ -40,10 +40,11 @@ class Residual:
     delta_hat: np.ndarray | None = None
     """The observer's filtered offset estimate, what the stuck modes' controllers compensate."""
     trust: float = 1.0
-    """How much this sample's residual counts as evidence, in (0, 1]: 1 where the control model
-    holds, less where it is known to be wrong (near the friction limit, :class:`LimitGate`).  A
-    recognizer weighs the sample's squared misfits by it: the same as widening its residual scales
-    by 1 / sqrt(trust) for this sample."""
+    """How much this sample's residual counts as evidence, in [0, 1]: 1 where the control model
+    holds, less where it is known to be wrong (near the friction limit, :class:`LimitGate`), 0 in
+    a commissioning time (``recognizer_holdoff_s``).  The residual recognizers weigh the sample's
+    squared misfits by it (the same as widening their residual scales by 1 / sqrt(trust) for this
+    sample); the fuzzy recognizer's features weigh it in their filters."""
 
 
 @dataclass(frozen=True)
@@ -275,7 +276,7 @@ class ResidualFuzzyRecognizer:
     def recognize(self, state, obs, residual: Residual | None):
         if residual is None:
             return Recognition(lambdas=uniform_weights(), features=np.zeros(0), info={"residual": 0.0}), state
-        f, state = self.features.update(state, residual.delta_raw, residual.u_cmd)
+        f, state = self.features.update(state, residual.delta_raw, residual.u_cmd, residual.trust)
         res = self.fis.evaluate(f)
         mags = None
         if self.magnitudes == "residual":
