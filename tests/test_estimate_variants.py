@@ -128,3 +128,24 @@ def test_an_unknown_observer_structure_is_refused():
     from mmftc.control.observer import ObserverConfig
     with pytest.raises(ValueError, match="ObserverConfig.structure = 'both'"):
         ObserverConfig(structure="both")
+
+
+def test_persistence_counts_the_excited_samples_and_holds_back_loss_of_effectiveness():
+    """The turn-in case: the command rests at zero, then moves once, and the actuator delivers
+    nothing of it.  From that one excited sample a loss of effectiveness to sigma 0 is not believed
+    with persistence on (the estimate's sigma stays 1), and it is without."""
+    from mmftc.recognizer.estimator import LOE
+    est = FaultEstimator(EstimatorConfig(persistence=0.5))
+    plain = FaultEstimator()
+    sp, s0 = est.initial_state(), plain.initial_state()
+    for _ in range(4):                                   # at rest: present, not excited
+        sp, s0 = est.update(sp, np.zeros(6), np.zeros(6)), plain.update(s0, np.zeros(6), np.zeros(6))
+    u = np.r_[np.radians(0.5), 0, 0, 0, 0, 0]            # 10 residual scales of front steer
+    r = -u                                               # delivered: nothing
+    sp, s0 = est.update(sp, r, u), plain.update(s0, r, u)
+    assert (sp.window[:, 0, 0] > 0).sum() == 5 and est.persist(sp)[0] == 0.0
+    assert est.shrink(est.fits(est.sums(sp), sp))[LOE, 0] == 0.0
+    assert est.estimate(sp).sigma[0] == 1.0
+    assert plain.estimate(s0).kind[0] == LOE and plain.estimate(s0).sigma[0] < 0.1
+    sp = est.update(sp, 1.5 * r, 1.5 * u)                # a second excited sample
+    assert est.persist(sp)[0] == pytest.approx(1 - np.exp(-2.0))

@@ -88,8 +88,8 @@ ESTIMATE_PARAMS: tuple[Param, ...] = (
              "fault estimate: most information the slope memory lends a window whose "
              "command did not move (0: no memory)", float, 0.0, 1e6),
     _setting("estimate_persistence", "persistence", _E, _EST,
-             "fault estimate: m0 of the persistence factor 1 - exp(-(m - 1)/m0) on a fitted reading from m "
-             "samples (0: off)", float, 0.0, 100.0),
+             "fault estimate: m0 of the persistence factor 1 - exp(-(m - 1)/m0) on a loss of effectiveness or "
+             "stuck reading from m excited samples (0: off)", float, 0.0, 100.0),
     _setting("estimate_quality_power", "quality_power", _E, _ESTG,
              "fault estimate: power of the fit quality on a fitted variant's degree (0: quality ignored)",
              float, 0.0, 100.0),

@@ -92,11 +92,15 @@ class EstimatorConfig:
     """Most information the slope memory lends a window whose command did not move (scaled
     squared residual units, like the misfits); 0: no memory (each window judged alone)."""
     persistence: float = 0.0
-    """m0 of the persistence factor ``1 - exp(-(m - 1) / m0)`` on the weight and magnitude of
-    "stuck at a value" (the sigma = 0 reading), m the samples in the actuator's window (since its
-    last restart): stuck read from one sample alone (m = 1) gets none, from two 1 - exp(-1/m0).
-    0: no such factor.  (On every fitted reading it cost Test 1 25 % of its RMS: an offset or a loss
-    of effectiveness read from the first sample is what compensates it at once.)"""
+    """m0 of the persistence factor ``1 - exp(-(m - 1) / m0)`` on the weight and magnitude of the
+    two readings whose designs amplify or give up an actuator, loss of effectiveness (its sigma,
+    shrunk towards 1) and "stuck at a value" (sigma = 0), m the *excited* samples in the
+    actuator's window (present, and a command of at least one residual scale): a reading from one
+    excited sample gets none, from two 1 - exp(-1/m0).  At the turn-in of a sine a -0.5 deg
+    front-steer offset, read from its first excited sample as the steer at 2 % effectiveness, had
+    the design command 14 deg (docs/estimation.md).  0: no such factor.  (Counting every sample,
+    and on offsets too, it cost Test 1 25 % of its RMS: an offset read from the first sample is
+    what compensates it at once.)"""
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.change) and self.change >= 0):
@@ -287,12 +291,13 @@ class FaultEstimator:
                     lend=lend, slope=slope, persist=self.persist(state))
 
     def persist(self, state: EstimatorState | None) -> np.ndarray | None:
-        """(6,) ``1 - exp(-(m - 1) / m0)``, m the samples in each actuator's window; None where the
-        factor is off or there is no window."""
+        """(6,) ``1 - exp(-(m - 1) / m0)``, m the excited samples in each actuator's window (present,
+        |u / s| >= 1); None where the factor is off or there is no window."""
         m0 = self.config.persistence
         if m0 == 0.0 or state is None:
             return None
-        m = (state.window[:, 0, :] > 0.0).sum(axis=0)
+        w = state.window
+        m = ((w[:, 0, :] > 0.0) & (np.abs(w[:, 1, :]) >= 1.0)).sum(axis=0)
         return 1.0 - np.exp(-np.maximum(m - 1.0, 0.0) / m0)
 
     def distinct(self, D):
@@ -313,9 +318,10 @@ class FaultEstimator:
 
     def shrink(self, fits: Fits) -> np.ndarray:
         """(4, 6) how much of a fitted magnitude to believe: g(D) times the fit's quality (and, for
-        stuck at a value, the persistence factor where it is on)."""
+        loss of effectiveness and stuck at a value, the persistence factor where it is on)."""
         g = self.distinct(fits.D) * fits.quality
         if fits.persist is not None:
+            g[LOE] *= fits.persist
             g[STUCK] *= fits.persist
         return g
 

@@ -79,10 +79,10 @@ def recognize(window, memory_in, memory_out, design, dhat, u_now, out):
                 S[i, 4] = w * u0 * r0
                 S[i, 5] = w * r0 * r0
         persist[i] = 1.0
-        if m0 > 0.0:      # the persistence factor: the samples in the window since its last restart
+        if m0 > 0.0:      # the persistence factor: the excited samples in the window since its last restart
             m = 0
             for j in range(W):
-                if window[j, 0, i] > 0.0:
+                if window[j, 0, i] > 0.0 and abs(window[j, 1, i]) >= 1.0:    # excited
                     m += 1
             persist[i] = 1.0 - math.exp(-max(m - 1.0, 0.0) / m0)
         n, su, suu, sr, sur, srr = S[i, 0], S[i, 1], S[i, 2], S[i, 3], S[i, 4], S[i, 5]
@@ -136,7 +136,7 @@ def recognize(window, memory_in, memory_out, design, dhat, u_now, out):
         top = 0.0
         for h in range(4):
             q = 1.0 if h == 0 else D[h, i] / max(D[h, i] + E[h, i], TINY)
-            gd = _g(D[h, i], d0) * q * (persist[i] if h == 3 else 1.0)
+            gd = _g(D[h, i], d0) * q * (persist[i] if h == 1 or h == 3 else 1.0)
             shrink[h, i] = gd
             g = 1.0 if h == 0 else gd
             if h == 3:
