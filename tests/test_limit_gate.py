@@ -138,3 +138,11 @@ def test_the_gate_cuts_the_false_alarms_of_the_fault_free_sine_with_dwell():
         sc, c = _controller(**kw)
         shares[name] = false_detection_share(simulate(sc, c))
     assert shares["default"] >= 0.3 and shares["gated"] <= 0.1, shares
+
+
+def test_a_gate_whose_start_is_not_below_its_full_is_exit_2_naming_both(tmp_path, capsys):
+    from mmftc.cli import main
+    rc = main(["run", "step-steer-20", "--controller", "mmftcs", "--set", "limit_gate_start=0.8",
+               "--set", "limit_gate_full=0.5", "--out", str(tmp_path / "o"), "-q", "--no-figure"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "limit_gate_start = 0.8 and limit_gate_full = 0.5" in err and "Traceback" not in err

@@ -28,6 +28,7 @@ import numpy as np
 from mmftc.control.bank_controller import BANK_PARAMS, BankController, BankControllerState
 from mmftc.control.registry import Param
 from mmftc.control.supervisor import SupervisorConfig
+from mmftc.errors import UserInputError
 from mmftc.faults import MODES, NORMAL_MODE
 from mmftc.params import Vehicle
 from mmftc.recognizer import make_recognizer
@@ -214,6 +215,9 @@ class _Recognising(BankController):
                                            healthy_check=bool(supervisor_healthy_check),
                                            torque_step=float(supervisor_torque_step),
                                            torque_share=float(supervisor_torque_share))
+        if not float(limit_gate_start) < float(limit_gate_full):
+            raise UserInputError(f"limit_gate_start = {limit_gate_start!r} and limit_gate_full = {limit_gate_full!r} "
+                                 "are not allowed: limit_gate_start must be below limit_gate_full")
         self.limit_gate = LimitGate(float(limit_gate_start), float(limit_gate_full), float(limit_gate_widen))
         self.holdoff_s = float(recognizer_holdoff_s)
         self.recognizer = _recognizer(recognizer, params, vehicle)
