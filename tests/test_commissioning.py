@@ -69,5 +69,5 @@ def test_the_fuzzy_features_keep_their_memory_for_a_sample_of_no_trust():
     assert kept == s0
     a, sa = f.update(s0, r, u)
     b, sb = f.update(s0, r, u, 1.0)
-    np.testing.assert_array_equal(a, b) and None
+    np.testing.assert_array_equal(a, b)
     assert sa == sb

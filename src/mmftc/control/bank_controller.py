@@ -36,7 +36,7 @@ from mmftc.control.base import CONTROL_ERRORS, Command, Observation, StatefulCon
 from mmftc.control.disturbance import DisturbanceState
 from mmftc.control.envelope import BETA_LIM_MAX_DEG
 from mmftc.control.lqr_mpc import StepModel, applied_commands, in_flight_commands
-from mmftc.control.observer import ObserverState
+from mmftc.control.observer import STRUCTURES, ObserverState
 from mmftc.control.registry import Param
 from mmftc.control.supervisor import SupervisorConfig, held_excess, held_prediction, supervise
 from mmftc.faults import MODES, NORMAL_MODE, FaultEstimate
@@ -107,7 +107,7 @@ BANK_PARAMS: tuple[Param, ...] = (
              0.0, 1.0, lo_open=True),
     _setting("observer_S", "observer.S", "observer output weight (scaled)", float, 0.0, lo_open=True),
     _setting("observer_structure", "observer.structure", "the observer's least squares: joint (the paper's) or "
-             "decoupled (the motors from the slip ratios, then the steers)", str, choices=("joint", "decoupled")),
+             "decoupled (the motors from the slip ratios, then the steers)", str, choices=STRUCTURES),
     _setting("observer_slip_disturbance", "observer.slip_disturbance", "the observer predicts with the offset-free "
              "tracking's slip-ratio disturbance (false: without; docs/recognizer.md, 'At the limit')", bool),
     _setting("loads_from_imu", "loads_from_imu", "linearise the tyres at the loads the measured accelerations imply",
