@@ -10,13 +10,14 @@ ahead design point, then cached.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from mmftc._jit import use_compiled
+from mmftc._jit import njit, use_compiled
+from mmftc.control.base import Status
 from mmftc.control.lqr_mpc import (LQRMPC, STATUS_OK, LQRDesign, MPCConfig, MPCResult, StepModel,
                                    design_lqr, predict_free, predict_over_delay, step_model)
 from mmftc.control.disturbance import DisturbanceConfig, DisturbanceObserver
@@ -114,6 +115,53 @@ class StepContext:
 SIGMA_STEP = 0.05
 """Resolution of the effectiveness a design is made for when the magnitudes are estimated: the
 Riccati schedule is cached per mode, grid speed, road friction and sigma rounded to this step."""
+_PP_CACHE_MAX = 4096
+"""Most stacks of estimated-sigma designs ``ControllerBank`` keeps (emptied when full)."""
+
+
+class Solutions(Mapping):
+    """The commands of the modes a compiled solve was asked for, as arrays in the order of ``modes``:
+    ``U`` (M, 6), ``status``, ``slack`` and ``iterations`` (M); read as a mapping mode ->
+    :class:`MPCResult` (built when asked for), so that a blend of every mode takes the arrays and
+    no result object is made per mode (``MMFTCSController.combine``)."""
+
+    __slots__ = ("modes", "U", "status", "slack", "iterations", "_row")
+
+    def __init__(self, modes: list[int], U: np.ndarray, status: np.ndarray, slack: np.ndarray,
+                 iterations: np.ndarray):
+        self.modes, self.U, self.status, self.slack, self.iterations = modes, U, status, slack, iterations
+        self._row = {n: i for i, n in enumerate(modes)}
+
+    def __getitem__(self, mode: int) -> MPCResult:
+        i = self._row[mode]
+        return MPCResult(u=self.U[i], status=Status(int(self.status[i])), slack=float(self.slack[i]),
+                         iterations=int(self.iterations[i]))
+
+    def __iter__(self) -> Iterator[int]:
+        return iter(self.modes)
+
+    def __len__(self) -> int:
+        return len(self.modes)
+
+
+@njit(cache=True)
+def blend(lam, U, slack, umax, out):
+    """out = sum_t lam_t U_t (in the order of the rows, from 0), clipped to +-umax; returns
+    sum_t lam_t slack_t (eq. 23 of the paper with ``MMFTCSController.combine``'s record)."""
+    for j in range(out.shape[0]):
+        out[j] = 0.0
+    s = 0.0
+    for m in range(U.shape[0]):
+        w = lam[m]
+        for j in range(out.shape[0]):
+            out[j] += w * U[m, j]
+        s += w * slack[m]
+    for j in range(out.shape[0]):
+        if out[j] < -umax[j]:
+            out[j] = -umax[j]
+        elif out[j] > umax[j]:
+            out[j] = umax[j]
+    return s
 
 
 class ControllerBank:
@@ -150,6 +198,9 @@ class ControllerBank:
         self.warm_start = bool(self.config.active_set_warm_start)
         """Start each mode's active-set solve from its last active set (a cache: the same optimum)."""
         self._fast_stack: dict[tuple, tuple] = {}
+        self._pp_cache: dict[tuple, np.ndarray] = {}
+        """The stacks of designs for estimated sigmas (``_solve_compiled``), by grid speed, friction and
+        the rounded sigmas of the rows that are not the modes' own."""
         self._qw_cache: dict[tuple, np.ndarray] = {}
         self._lost_sigma = float(self.config.mpc.stuck_steer_sigma)
         self.shared: QPShared = self.controllers[next(iter(self.controllers))].problem.shared
@@ -298,7 +349,7 @@ class ControllerBank:
         sig, dl = (None, None) if belief is None else belief
         return predict_over_delay(m, xi0, steer, in_flight, sig, dl, self._umax, self.shared.steer_step)
 
-    def solve(self, ctx: StepContext, modes: Iterable[int], delta_hat, magnitudes=None) -> dict[int, MPCResult]:
+    def solve(self, ctx: StepContext, modes: Iterable[int], delta_hat, magnitudes=None) -> Mapping[int, MPCResult]:
         """Each named mode's LQR-MPC command.  ``magnitudes``: (sigma, Delta_u), arrays (len(modes), 6)
         in the order of ``modes``: design and solve each mode for those magnitudes at this sample
         (the fault estimate's); None: each mode's own sigma and its share of ``delta_hat``."""
@@ -316,7 +367,7 @@ class ControllerBank:
                                                round(ctx.mu, 3), ctx.umax)
         return out
 
-    def _solve_compiled(self, ctx: StepContext, modes: list[int], delta_hat, magnitudes) -> dict[int, MPCResult]:
+    def _solve_compiled(self, ctx: StepContext, modes: list[int], delta_hat, magnitudes) -> Mapping[int, MPCResult]:
         """All modes' QPs in one compiled call; DAQP only where a constraint is active."""
         cfg = self.config.mpc
         if not modes:
@@ -335,11 +386,21 @@ class ControllerBank:
         else:
             sig_in = np.maximum(np.asarray(magnitudes[0], dtype=float), cfg.min_sigma)
             DH = np.ascontiguousarray(magnitudes[1], dtype=float)
-            other = (sig_in != SIG).any(axis=1).nonzero()[0]   # designs the stack does not hold
-            if other.size:
-                PP = PP.copy()
-                for i in other.tolist():
-                    PP[i] = self.design(modes[i], ctx.v, ctx.mu, sig_in[i].tolist()).P
+            other = (sig_in != SIG).any(axis=1)   # designs the stack does not hold
+            if other.any():
+                # the stack with those rows' designs (``design``'s, rounded to SIGMA_STEP), cached
+                # by the rounded sigmas: a dict lookup per sample, not one per row
+                rounded = np.maximum(np.round(sig_in / SIGMA_STEP) * SIGMA_STEP, cfg.min_sigma)
+                p_key = (v_key, other.tobytes(), rounded.tobytes())
+                got = self._pp_cache.get(p_key)
+                if got is None:
+                    got = PP.copy()
+                    for i in other.nonzero()[0].tolist():
+                        got[i] = self.design(modes[i], ctx.v, ctx.mu, sig_in[i].tolist()).P
+                    if len(self._pp_cache) >= _PP_CACHE_MAX:
+                        self._pp_cache.clear()
+                    self._pp_cache[p_key] = got
+                PP = got
             SIG = sig_in
             QW = self._weights(SIG, ctx.mu)
         if self._ric is not None:
@@ -410,7 +471,7 @@ class ControllerBank:
         return MPCResult(u=np.clip(z[:6] * su, ws.LO[i], ws.HI[i]), status=status,
                          slack=max(slack, 0.0), iterations=iters)
 
-    def _solve_riccati(self, ctx: StepContext, modes: list[int], SIG, DH, PP, QW) -> dict[int, MPCResult]:
+    def _solve_riccati(self, ctx: StepContext, modes: list[int], SIG, DH, PP, QW) -> Solutions:
         """Every mode's unconstrained optimum by the Riccati recursion in one compiled call; where it
         violates a constraint, the dual active-set method on the same factors; where that does not
         finish (it reports why), the condensed QP and DAQP."""
@@ -435,10 +496,13 @@ class ControllerBank:
         self._last_feas = feas_all
         su = shared.u_scale
         U = (rws.ZU[:, 0, :] * su).clip(rws.LO, rws.HI)
-        out = {}
+        M = len(modes)
+        status_all, slack_all, iters_all = np.zeros(M, dtype=np.int64), np.zeros(M), np.zeros(M, dtype=np.int64)
+        out = Solutions(modes, U, status_all, slack_all, iters_all)
+        if feas_all.all():
+            return out
         for i, (n, feasible, leaves) in enumerate(zip(modes, feas_all.tolist(), body.tolist())):
             if feasible:
-                out[n] = MPCResult(u=U[i], status=STATUS_OK, slack=0.0, iterations=0)
                 continue
             if leaves:
                 status = 1
@@ -452,11 +516,13 @@ class ControllerBank:
                 if self.warm_start:
                     self._warm[n] = rws.active()
                 slack = float(rws.S.max()) if soft else 0.0
-                out[n] = MPCResult(u=(rws.U[0] * su).clip(rws.LO[i], rws.HI[i]), status=STATUS_OK,
-                                   slack=max(slack, 0.0), iterations=iters)
+                r = MPCResult(u=(rws.U[0] * su).clip(rws.LO[i], rws.HI[i]), status=STATUS_OK,
+                              slack=max(slack, 0.0), iterations=iters)
             else:
                 ws = self._condensed(ctx, SIG[i:i + 1], DH[i:i + 1], PP[i:i + 1], QW[i:i + 1])
-                out[n] = self._daqp(ws, 0, n)
+                r = self._daqp(ws, 0, n)
+            U[i] = r.u
+            status_all[i], slack_all[i], iters_all[i] = r.status, r.slack, r.iterations
         return out
 
     @property

@@ -25,7 +25,9 @@ from dataclasses import replace
 
 import numpy as np
 
+from mmftc.control.bank import Solutions, blend
 from mmftc.control.bank_controller import BANK_PARAMS, BankController, BankControllerState
+from mmftc.control.base import Status
 from mmftc.control.registry import Param
 from mmftc.control.supervisor import SupervisorConfig
 from mmftc.errors import UserInputError
@@ -157,6 +159,7 @@ def _recognizer(recognizer, params: dict, vehicle: Vehicle) -> Recognizer:
 
 
 _LAMBDA_COLUMNS = tuple(f"lambda_{m}" for m in MODES)
+_MODE_LIST = list(MODES)
 _FAULTY = np.array([i for i, m in enumerate(MODES) if m != NORMAL_MODE])
 """The indices of the faulty modes in MODES."""
 
@@ -372,6 +375,13 @@ class MMFTCSController(_Recognising):
 
     def combine(self, obs, results, rec):
         lam = rec.lambdas
+        if isinstance(results, Solutions) and results.modes == _MODE_LIST:     # the compiled solve's arrays
+            u = np.empty(6)
+            slack = blend(np.asarray(lam, dtype=float), results.U, results.slack, self._lim[0], u)
+            info = lambda_info(lam)
+            info["mode_used"] = float(MODES[int(lam.argmax())])
+            info["slack"] = float(slack)
+            return u, Status(int(results.status.max())), info
         u = np.zeros(6)
         for m, w in zip(MODES, lam):
             u += w * results[m].u

@@ -244,3 +244,35 @@ def recognize(window, memory_in, memory_out, design, dhat, u_now, out):
             h = hs if i < 2 else hm
             sig_out[t, i] = gsig[h, i]
             dl_out[t, i] = gdl[h, i]
+
+
+@njit(cache=True)
+def push_recognize(window_in, residual, u_cmd, trust, scale, window, memory_in, memory_out, design, dhat, out,
+                   lam):
+    """One sample of the estimating recognizer in one call: ``window`` (W, 3, 6) is ``window_in``
+    with the sample (``residual`` and ``u_cmd`` over ``scale``, weighed by ``trust``) in front,
+    ``estimator.FaultEstimator.push``; then :func:`recognize` on it (``u_now`` = ``u_cmd``); then
+    ``lam`` (8) = ``recognizer.normalise`` of theta, summed in numpy's order for eight entries."""
+    W = window_in.shape[0]
+    for j in range(W - 1, 0, -1):
+        for c in range(3):
+            for i in range(6):
+                window[j, c, i] = window_in[j - 1, c, i]
+    for i in range(6):
+        window[0, 0, i] = trust
+        window[0, 1, i] = u_cmd[i] / scale[i]
+        window[0, 2, i] = residual[i] / scale[i]
+    recognize(window, memory_in, memory_out, design, dhat, u_cmd, out)
+    theta = out[0]
+    n = theta.shape[0]
+    for t in range(n):
+        v = theta[t]
+        lam[t] = 0.0 if v < 0.0 else v          # np.clip(theta, 0, None): NaN stays NaN
+    # numpy's pairwise sum of eight: eight partial sums, added in pairs
+    s = ((lam[0] + lam[1]) + (lam[2] + lam[3])) + ((lam[4] + lam[5]) + (lam[6] + lam[7]))
+    if s > 0.0:
+        for t in range(n):
+            lam[t] = lam[t] / s
+    else:
+        for t in range(n):
+            lam[t] = 1.0 / n

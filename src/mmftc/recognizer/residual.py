@@ -236,6 +236,8 @@ class EstimatingRecognizer:
         self.estimator = FaultEstimator(self.config.estimator)
         self.compiled = use_compiled(compiled)
         """The compiled kernel (``fastestimate.py``) or this numpy reference (the same numbers)."""
+        self._fast = None
+        """``fastestimate``, imported at the first compiled recognition (it compiles on first use)."""
         ec = self.estimator.config
         hyp = np.array([[h[0], -1 if h[1] is None else h[1]] for h in (_MODE_HYP[t] for t in MODES)], dtype=np.int64)
         self.design = EstimateDesign(
@@ -365,20 +367,25 @@ class EstimatingRecognizer:
                            estimate=self.estimator.estimate(state, fits)), state
 
     def _recognize_compiled(self, state: EstimatorState, residual: Residual, dhat):
-        from mmftc.recognizer import fastestimate
-        window = self.estimator.push(state.window, residual.delta_raw, residual.u_cmd, residual.trust)
+        fe = self._fast
+        if fe is None:
+            from mmftc.recognizer import fastestimate as fe
+            self._fast = fe
+        window = np.empty_like(state.window)
         slope, info = np.empty(6), np.empty(6)
-        theta = np.empty(len(MODES))
+        theta, lam = np.empty(len(MODES)), np.empty(len(MODES))
         sigma = np.empty((len(MODES), 6))
         delta = np.empty((len(MODES), 6))
         kind = np.empty(6, dtype=np.int64)
         est_s, est_d, conf = np.empty(6), np.empty(6), np.empty(6)
-        fastestimate.recognize(window, SlopeMemory(state.slope, state.info), SlopeMemory(slope, info), self.design,
-                               np.asarray(dhat, dtype=float), np.asarray(residual.u_cmd, dtype=float),
-                               EstimateOut(theta, sigma, delta, kind, est_s, est_d, conf))
+        u_cmd = np.asarray(residual.u_cmd, dtype=float)
+        fe.push_recognize(state.window, np.asarray(residual.delta_raw, dtype=float), u_cmd, float(residual.trust),
+                          self.estimator.scale, window, SlopeMemory(state.slope, state.info),
+                          SlopeMemory(slope, info), self.design, np.asarray(dhat, dtype=float),
+                          EstimateOut(theta, sigma, delta, kind, est_s, est_d, conf), lam)
         kinds = tuple(kind.tolist())
         est = FaultEstimate(kind=kinds, sigma=tuple(est_s.tolist()), delta=tuple(est_d.tolist()),
-                            stuck=tuple(k == STUCK for k in kinds), confidence=tuple(conf.tolist()))
-        return (Recognition(lambdas=normalise(theta), features=np.concatenate([residual.delta_raw, residual.u_cmd]),
+                            stuck=tuple([k == STUCK for k in kinds]), confidence=tuple(conf.tolist()))
+        return (Recognition(lambdas=lam, features=np.concatenate((residual.delta_raw, u_cmd)),
                             info={"residual": 1.0}, magnitudes=(sigma, delta), estimate=est),
                 EstimatorState(window, slope, info))
