@@ -84,13 +84,13 @@ class Observation:
         mu_wheels and noise_scale where given."""
         x, ref, u = self.x, self.ref, self.u_prev
         if (type(x) is np.ndarray and type(ref) is np.ndarray and type(u) is np.ndarray
-                and x.ndim == 1 and ref.ndim == 1 and u.ndim == 1 and use_compiled() and self.mu_wheels is None and self.x_noise_std is None and self.noise_scale is None):
+                and x.dtype is _F64 and ref.dtype is _F64 and u.dtype is _F64
+                and x.ndim == 1 and ref.ndim == 1 and u.ndim == 1 and use_compiled()
+                and self.mu_wheels is None and self.x_noise_std is None and self.noise_scale is None):
             # the usual observation, in one compiled check (the same limits; problems() names the field)
-            try:
-                return _plain_valid(x, ref, u, self.v, self.v_ref, self.delta_driver, self.mu, self.ax, self.ay,
-                                    self.t, _STATE_LIMITS, _U_LIMITS, _SCALAR_LIMITS)
-            except (TypeError, ValueError):      # a dtype, layout or scalar type numba does not take
-                pass
+            sc = (self.v, self.v_ref, self.delta_driver, self.mu, self.ax, self.ay, self.t)
+            if all([isinstance(a, float) for a in sc]):
+                return _plain_valid(x, ref, u, *sc, _STATE_LIMITS, _U_LIMITS, _SCALAR_LIMITS)
         return not self.problems(first=True)
 
     def problems(self, first: bool = False) -> list[str]:
@@ -176,6 +176,7 @@ given, four frictions in (0, 1.5]; ``x_noise_std``, when given, eight standard d
 or not finite, makes the observation not ``valid``."""
 _ARRAY_FIELDS = ("x", "ref", "u_prev")
 _U_LIMITS = OBSERVATION_LIMITS["u_prev"]
+_F64 = np.dtype(np.float64)
 
 
 def _within(value, shape: tuple, lo: float, hi: float, lo_open: bool) -> bool:

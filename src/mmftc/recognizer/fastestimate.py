@@ -24,13 +24,26 @@ def _g(d, d0):
 
 
 @njit(cache=True)
-def recognize(window, memory_in, memory_out, design, dhat, u_now, out):
-    """Fill ``out`` (an ``estimator.EstimateOut``: theta (8), the per-mode magnitudes sig_out, dl_out
-    (8, 6) and the estimate, kind, sigma, Delta and confidence per actuator) from the window
-    (W, 3, 6) of [present, u/s, r/s], and the slope memory after it (``memory_out``, an
-    ``estimator.SlopeMemory``) from the one before (``memory_in``); ``design`` an
-    ``estimator.EstimateDesign`` (the recognizer's fixed settings); ``dhat`` (6) the observer's
-    offsets, ``u_now`` (6) the command."""
+def recognize(window_in, residual, u_now, trust, scale, window, memory_in, memory_out, design, dhat, out, lam):
+    """One sample of the estimating recognizer in one call.  ``window`` (W, 3, 6) of [present, u/s,
+    r/s] is ``window_in`` with the sample in front (``residual`` and the command ``u_now`` (6) over
+    ``scale``, weighed by ``trust``: ``estimator.FaultEstimator.push``).  Then fill ``out`` (an
+    ``estimator.EstimateOut``: theta (8), the per-mode magnitudes sig_out, dl_out (8, 6) and the
+    estimate, kind, sigma, Delta and confidence per actuator) from the window, and the slope memory
+    after it (``memory_out``, an ``estimator.SlopeMemory``) from the one before (``memory_in``);
+    ``design`` an ``estimator.EstimateDesign`` (the recognizer's fixed settings); ``dhat`` (6) the
+    observer's offsets.  Last, ``lam`` (8) = ``recognizer.normalise`` of theta, summed in numpy's
+    order for eight entries.  (One function, not a push calling a kernel: numba would optimise the
+    called kernel twice, once alone and once inside its caller, seconds of the first run.)"""
+    W0 = window_in.shape[0]
+    for j in range(W0 - 1, 0, -1):
+        for c in range(3):
+            for i in range(6):
+                window[j, c, i] = window_in[j - 1, c, i]
+    for i in range(6):
+        window[0, 0, i] = trust
+        window[0, 1, i] = u_now[i] / scale[i]
+        window[0, 2, i] = residual[i] / scale[i]
     slope_in, info_in = memory_in
     slope_out, info_out = memory_out
     (wts, scales, b, d0, mem, ev, chg, p_fit, p_held, p_typ, qpow, held_min, typ_sigma, typ_delta, mode_hyp,
@@ -244,35 +257,15 @@ def recognize(window, memory_in, memory_out, design, dhat, u_now, out):
             h = hs if i < 2 else hm
             sig_out[t, i] = gsig[h, i]
             dl_out[t, i] = gdl[h, i]
-
-
-@njit(cache=True)
-def push_recognize(window_in, residual, u_cmd, trust, scale, window, memory_in, memory_out, design, dhat, out,
-                   lam):
-    """One sample of the estimating recognizer in one call: ``window`` (W, 3, 6) is ``window_in``
-    with the sample (``residual`` and ``u_cmd`` over ``scale``, weighed by ``trust``) in front,
-    ``estimator.FaultEstimator.push``; then :func:`recognize` on it (``u_now`` = ``u_cmd``); then
-    ``lam`` (8) = ``recognizer.normalise`` of theta, summed in numpy's order for eight entries."""
-    W = window_in.shape[0]
-    for j in range(W - 1, 0, -1):
-        for c in range(3):
-            for i in range(6):
-                window[j, c, i] = window_in[j - 1, c, i]
-    for i in range(6):
-        window[0, 0, i] = trust
-        window[0, 1, i] = u_cmd[i] / scale[i]
-        window[0, 2, i] = residual[i] / scale[i]
-    recognize(window, memory_in, memory_out, design, dhat, u_cmd, out)
-    theta = out[0]
-    n = theta.shape[0]
-    for t in range(n):
-        v = theta[t]
-        lam[t] = 0.0 if v < 0.0 else v          # np.clip(theta, 0, None): NaN stays NaN
+    nm = theta.shape[0]
+    for t in range(nm):
+        th = theta[t]
+        lam[t] = 0.0 if th < 0.0 else th        # np.clip(theta, 0, None): NaN stays NaN
     # numpy's pairwise sum of eight: eight partial sums, added in pairs
-    s = ((lam[0] + lam[1]) + (lam[2] + lam[3])) + ((lam[4] + lam[5]) + (lam[6] + lam[7]))
-    if s > 0.0:
-        for t in range(n):
-            lam[t] = lam[t] / s
+    tot = ((lam[0] + lam[1]) + (lam[2] + lam[3])) + ((lam[4] + lam[5]) + (lam[6] + lam[7]))
+    if tot > 0.0:
+        for t in range(nm):
+            lam[t] = lam[t] / tot
     else:
-        for t in range(n):
-            lam[t] = 1.0 / n
+        for t in range(nm):
+            lam[t] = 1.0 / nm

@@ -34,6 +34,7 @@ import numpy as np
 
 from mmftc._jit import use_compiled
 from mmftc.faults import MODES, FaultEstimate, MOTOR_LOE_SIGMA, MOTOR_STUCK_DELTA, STEER_LOE_SIGMA, STEER_STUCK_DELTA
+from mmftc.recognizer import fastestimate
 from mmftc.recognizer.estimator import (LOE, NORMAL, OFFSET, STUCK, EstimateDesign, EstimateOut, EstimatorConfig,
                                         EstimatorState, FaultEstimator, SlopeMemory)
 from mmftc.recognizer.recognizer import Recognition, Residual, normalise, uniform_weights
@@ -236,8 +237,6 @@ class EstimatingRecognizer:
         self.estimator = FaultEstimator(self.config.estimator)
         self.compiled = use_compiled(compiled)
         """The compiled kernel (``fastestimate.py``) or this numpy reference (the same numbers)."""
-        self._fast = None
-        """``fastestimate``, imported at the first compiled recognition (it compiles on first use)."""
         ec = self.estimator.config
         hyp = np.array([[h[0], -1 if h[1] is None else h[1]] for h in (_MODE_HYP[t] for t in MODES)], dtype=np.int64)
         self.design = EstimateDesign(
@@ -367,10 +366,6 @@ class EstimatingRecognizer:
                            estimate=self.estimator.estimate(state, fits)), state
 
     def _recognize_compiled(self, state: EstimatorState, residual: Residual, dhat):
-        fe = self._fast
-        if fe is None:
-            from mmftc.recognizer import fastestimate as fe
-            self._fast = fe
         window = np.empty_like(state.window)
         slope, info = np.empty(6), np.empty(6)
         theta, lam = np.empty(len(MODES)), np.empty(len(MODES))
@@ -379,10 +374,10 @@ class EstimatingRecognizer:
         kind = np.empty(6, dtype=np.int64)
         est_s, est_d, conf = np.empty(6), np.empty(6), np.empty(6)
         u_cmd = np.asarray(residual.u_cmd, dtype=float)
-        fe.push_recognize(state.window, np.asarray(residual.delta_raw, dtype=float), u_cmd, float(residual.trust),
-                          self.estimator.scale, window, SlopeMemory(state.slope, state.info),
-                          SlopeMemory(slope, info), self.design, np.asarray(dhat, dtype=float),
-                          EstimateOut(theta, sigma, delta, kind, est_s, est_d, conf), lam)
+        fastestimate.recognize(state.window, np.asarray(residual.delta_raw, dtype=float), u_cmd, float(residual.trust),
+                               self.estimator.scale, window, SlopeMemory(state.slope, state.info),
+                               SlopeMemory(slope, info), self.design, np.asarray(dhat, dtype=float),
+                               EstimateOut(theta, sigma, delta, kind, est_s, est_d, conf), lam)
         kinds = tuple(kind.tolist())
         est = FaultEstimate(kind=kinds, sigma=tuple(est_s.tolist()), delta=tuple(est_d.tolist()),
                             stuck=tuple([k == STUCK for k in kinds]), confidence=tuple(conf.tolist()))

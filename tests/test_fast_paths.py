@@ -1,0 +1,167 @@
+"""The step's compiled short cuts (issue 28) against what they replace: the plain observation's
+check against ``Observation.problems``, the bank's blend of the solve's arrays against the
+per-mode loop, the recognizer's normalisation inside its kernel against ``normalise``, and the
+cached stacks of estimated-sigma designs against ``ControllerBank.design``."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from mmftc.control.base import OBSERVATION_LIMITS, Observation, Status
+from mmftc.faults import MODES
+
+_SPECIAL = st.sampled_from([math.nan, math.inf, -math.inf, 0.0, -0.0, 1e6, -1e6, 1.5, -1.5, 60.0])
+
+
+def _entry(scale: float):
+    return st.one_of(st.floats(-2 * scale, 2 * scale, allow_nan=False), _SPECIAL)
+
+
+def _obs(x, ref, u, scalars) -> Observation:
+    v, v_ref, dd, mu, ax, ay, t = scalars
+    return Observation(k=0, t=t, x=x, ref=ref, v=v, v_ref=v_ref, delta_driver=dd, mu=mu, u_prev=u, ax=ax, ay=ay)
+
+
+@settings(max_examples=300, deadline=None)
+@given(x=st.lists(_entry(1.6), min_size=8, max_size=8), ref=st.lists(_entry(1.6), min_size=8, max_size=8),
+       u=st.lists(_entry(1.6), min_size=6, max_size=6),
+       scalars=st.tuples(_entry(60.0), _entry(60.0), _entry(1.6), _entry(1.0), _entry(40.0), _entry(40.0),
+                         _entry(10.0)))
+def test_the_compiled_check_of_a_plain_observation_is_problems(x, ref, u, scalars):
+    """``valid`` (the compiled check where every array is a float array and no optional field is
+    given) says what ``problems`` says, on entries in range, out of range, infinite and NaN."""
+    obs = _obs(np.array(x), np.array(ref), np.array(u), scalars)
+    assert obs.valid == (not obs.problems())
+
+
+@pytest.mark.parametrize("change", [
+    dict(x=np.zeros((8, 1))), dict(x=np.zeros(7)), dict(u_prev=np.zeros(6, dtype=np.float32) + 2.0),
+    dict(u_prev=np.zeros(6, dtype=np.int64)), dict(x=[0.0] * 8), dict(ref=np.array(["a"] * 8, dtype=object)),
+    dict(mu=0.0), dict(mu=True), dict(v=np.float32(101.0)), dict(t=-1.0), dict(ax=None),
+    dict(mu_wheels=(0.5, 0.5, 0.5, 0.0)), dict(noise_scale=(1.0, 1.0)), dict(x_noise_std=np.zeros(8)),
+])
+def test_an_observation_the_compiled_check_does_not_take_is_still_judged(change):
+    """Other shapes, dtypes, layouts and the optional fields: the same answer as ``problems``."""
+    base = dict(k=0, t=0.0, x=np.zeros(8), ref=np.zeros(8), v=20.0, v_ref=20.0, delta_driver=0.0, mu=1.0,
+                u_prev=np.zeros(6))
+    obs = Observation(**{**base, **change})
+    assert obs.valid == (not obs.problems())
+
+
+def test_the_limits_the_compiled_check_reads_are_the_observations():
+    from mmftc.control import base
+    assert base._SCALAR_LIMITS.tolist() == [list(OBSERVATION_LIMITS[n]) for n in base._SCALAR_FIELDS]
+    assert base._U_LIMITS is OBSERVATION_LIMITS["u_prev"] and base._STATE_LIMITS is OBSERVATION_LIMITS["x"]
+
+
+def test_the_blend_kernel_is_the_loop_bit_for_bit():
+    """``bank.blend``: sum_t lam_t U_t from zero in the rows' order, clipped, and the slack sum, equal
+    to the float the per-mode loop of ``MMFTCSController.combine`` gives (not only close)."""
+    from mmftc.control.bank import blend
+    rng = np.random.default_rng(3)
+    umax = np.array([0.5, 0.09, 600.0, 600.0, 600.0, 600.0])
+    for _ in range(200):
+        lam = rng.dirichlet(np.ones(8))
+        U = rng.normal(0, 1, (8, 6)) * umax * 0.8
+        slack = np.abs(rng.normal(0, 1, 8)) * (rng.random(8) < 0.3)
+        out = np.empty(6)
+        s = blend(lam, U, slack, umax, out)
+        ref = np.zeros(6)
+        for w, row in zip(lam, U):
+            ref += w * row
+        np.testing.assert_array_equal(out, ref.clip(-umax, umax))
+        assert s == float(sum([w * sl for w, sl in zip(lam.tolist(), slack.tolist())]))
+    out = np.empty(6)
+    blend(np.full(8, 1 / 8), np.full((8, 6), np.nan), np.zeros(8), umax, out)
+    assert np.isnan(out).all()                 # NaN is not clipped into range (the step holds then)
+
+
+def test_the_solutions_read_as_the_per_mode_results():
+    from mmftc.control.bank import Solutions
+    U = np.arange(48.0).reshape(8, 6)
+    sol = Solutions(list(MODES), U, np.array([0, 1, 0, 0, 0, 0, 0, 0]), np.arange(8.0), np.arange(8))
+    assert list(sol) == list(MODES) and len(sol) == 8 and set(sol.keys()) == set(MODES)
+    r = sol[MODES[1]]
+    assert r.status is Status.FALLBACK and r.slack == 1.0 and r.iterations == 1
+    np.testing.assert_array_equal(r.u, U[1])
+    assert max(x.status for x in sol.values()) == Status.FALLBACK
+    with pytest.raises(KeyError):
+        sol[99]
+
+
+def test_the_mmftcs_blend_of_arrays_is_its_blend_of_results():
+    """``combine`` on the compiled solve's arrays gives what it gives on the same results as a dict."""
+    from mmftc.bench import _representative
+    from mmftc.control.bank import Solutions
+    from mmftc.control.mmftcs import MMFTCSController
+    sc, obs, ctrl = _representative()
+    assert isinstance(ctrl, MMFTCSController)
+    state = ctrl.state
+    bank = ctrl.bank
+    _, path = ctrl.reference_path(state, obs)
+    ost = bank.observer.update(state.observer, obs.x)
+    _, rec = ctrl.recognise(state, obs, ost)
+    ctx = bank.prepare(obs, path, (state.disturbance.d, state.disturbance.y))
+    sol = bank.solve(ctx, MODES, ost.delta_hat, ctrl.magnitudes(obs, rec, MODES))
+    assert isinstance(sol, Solutions)
+    u1, s1, i1 = ctrl.combine(obs, sol, rec)
+    u2, s2, i2 = ctrl.combine(obs, dict(sol.items()), rec)
+    np.testing.assert_array_equal(u1, u2)
+    assert s1 == s2 and i1 == i2
+
+
+def test_the_kernel_normalises_theta_as_normalise_does():
+    """The estimating recognizer's kernel gives lambda = ``normalise(theta)`` bit for bit, on the
+    samples of a run with faults, and uniform weights where every theta is zero."""
+    from mmftc.recognizer import fastestimate
+    from mmftc.recognizer.estimator import EstimateOut, SlopeMemory
+    from mmftc.recognizer.recognizer import Residual, normalise
+    from mmftc.recognizer.residual import EstimatingRecognizer
+    rec = EstimatingRecognizer(compiled=True)
+    state = rec.initial_state()
+    rng = np.random.default_rng(1)
+    unit = np.r_[1e-4, 1e-4, 1, 1, 1, 1]
+    for _ in range(100):
+        u = rng.uniform(-300, 300, 6) * unit
+        r = np.where(rng.random(6) < 0.3, -0.5 * u, 0.0) + rng.normal(0, 2, 6) * unit
+        out, state = rec.recognize(state, None, Residual(r, u, np.zeros(6)))
+        theta = np.empty(8)
+        args = [np.empty(6) for _ in range(5)]
+        lam = np.empty(8)
+        fastestimate.recognize(state.window, r, u, 1.0, rec.estimator.scale, np.empty_like(state.window),
+                               SlopeMemory(state.slope, state.info), SlopeMemory(args[0], args[1]), rec.design,
+                               np.zeros(6), EstimateOut(theta, np.empty((8, 6)), np.empty((8, 6)),
+                                                        np.empty(6, dtype=np.int64), *args[2:]), lam)
+        np.testing.assert_array_equal(lam, normalise(theta))
+    # every degree zero (a window that weighs nothing): uniform, as normalise gives
+    zero = np.zeros(8)
+    assert normalise(zero).tolist() == [1 / 8] * 8
+
+
+def test_a_stack_of_estimated_designs_is_the_designs():
+    """The cached stack for estimated sigmas holds, per row, ``design``'s Riccati solution for that
+    row's sigma (rounded to SIGMA_STEP), and a repeated sample takes it from the cache."""
+    from mmftc.bench import _representative
+    sc, obs, ctrl = _representative()
+    bank = ctrl.bank
+    ctx = bank.prepare(obs)
+    sig = np.ones((8, 6))
+    sig[2, 2:] = 0.63                       # a fitted loss of effectiveness on the motors
+    sig[5, 0] = 0.27
+    dl = np.zeros((8, 6))
+    bank._pp_cache.clear()
+    a = bank.solve(ctx, MODES, np.zeros(6), (sig, dl))
+    assert len(bank._pp_cache) == 1
+    b = bank.solve(ctx, MODES, np.zeros(6), (sig, dl))
+    assert len(bank._pp_cache) == 1
+    for m in MODES:
+        np.testing.assert_array_equal(a[m].u, b[m].u)
+    (stack,) = bank._pp_cache.values()
+    for i, m in enumerate(MODES):
+        if (np.maximum(sig[i], bank.config.mpc.min_sigma) != bank.controllers[m].problem.sigma).any():
+            np.testing.assert_array_equal(stack[i], bank.design(m, ctx.v, ctx.mu, sig[i].tolist()).P)
