@@ -1,7 +1,8 @@
-"""The step's compiled short cuts (issue 28) against what they replace: the plain observation's
-check against ``Observation.problems``, the bank's blend of the solve's arrays against the
-per-mode loop, the recognizer's normalisation inside its kernel against ``normalise``, and the
-cached stacks of estimated-sigma designs against ``ControllerBank.design``."""
+"""The step's short cuts (issue 28) against what they replace: the plain observation's vectorised
+check against ``Observation.problems``, the MMFTCS's blend of the solve's arrays against its
+blend of per-mode results, the recognizer's normalisation inside its kernel against
+``normalise``, the compiled observer update against the numpy one, and the cached stacks of
+estimated-sigma designs against ``ControllerBank.design``."""
 
 from __future__ import annotations
 
@@ -33,7 +34,7 @@ def _obs(x, ref, u, scalars) -> Observation:
        scalars=st.tuples(_entry(60.0), _entry(60.0), _entry(1.6), _entry(1.0), _entry(40.0), _entry(40.0),
                          _entry(10.0)))
 def test_the_compiled_check_of_a_plain_observation_is_problems(x, ref, u, scalars):
-    """``valid`` (the compiled check where every array is a float array and no optional field is
+    """``valid`` (the vectorised check where every array is a float array and no optional field is
     given) says what ``problems`` says, on entries in range, out of range, infinite and NaN."""
     obs = _obs(np.array(x), np.array(ref), np.array(u), scalars)
     assert obs.valid == (not obs.problems())
@@ -45,7 +46,7 @@ def test_the_compiled_check_of_a_plain_observation_is_problems(x, ref, u, scalar
     dict(mu=0.0), dict(mu=True), dict(v=np.float32(101.0)), dict(t=-1.0), dict(ax=None),
     dict(mu_wheels=(0.5, 0.5, 0.5, 0.0)), dict(noise_scale=(1.0, 1.0)), dict(x_noise_std=np.zeros(8)),
 ])
-def test_an_observation_the_compiled_check_does_not_take_is_still_judged(change):
+def test_an_observation_the_vectorised_check_does_not_take_is_still_judged(change):
     """Other shapes, dtypes, layouts and the optional fields: the same answer as ``problems``."""
     base = dict(k=0, t=0.0, x=np.zeros(8), ref=np.zeros(8), v=20.0, v_ref=20.0, delta_driver=0.0, mu=1.0,
                 u_prev=np.zeros(6))
@@ -53,32 +54,11 @@ def test_an_observation_the_compiled_check_does_not_take_is_still_judged(change)
     assert obs.valid == (not obs.problems())
 
 
-def test_the_limits_the_compiled_check_reads_are_the_observations():
+def test_the_limits_the_vectorised_check_reads_are_the_observations():
     from mmftc.control import base
-    assert base._SCALAR_LIMITS.tolist() == [list(OBSERVATION_LIMITS[n]) for n in base._SCALAR_FIELDS]
-    assert base._U_LIMITS is OBSERVATION_LIMITS["u_prev"] and base._STATE_LIMITS is OBSERVATION_LIMITS["x"]
-
-
-def test_the_blend_kernel_is_the_loop_bit_for_bit():
-    """``bank.blend``: sum_t lam_t U_t from zero in the rows' order, clipped, and the slack sum, equal
-    to the float the per-mode loop of ``MMFTCSController.combine`` gives (not only close)."""
-    from mmftc.control.bank import blend
-    rng = np.random.default_rng(3)
-    umax = np.array([0.5, 0.09, 600.0, 600.0, 600.0, 600.0])
-    for _ in range(200):
-        lam = rng.dirichlet(np.ones(8))
-        U = rng.normal(0, 1, (8, 6)) * umax * 0.8
-        slack = np.abs(rng.normal(0, 1, 8)) * (rng.random(8) < 0.3)
-        out = np.empty(6)
-        s = blend(lam, U, slack, umax, out)
-        ref = np.zeros(6)
-        for w, row in zip(lam, U):
-            ref += w * row
-        np.testing.assert_array_equal(out, ref.clip(-umax, umax))
-        assert s == float(sum([w * sl for w, sl in zip(lam.tolist(), slack.tolist())]))
-    out = np.empty(6)
-    blend(np.full(8, 1 / 8), np.full((8, 6), np.nan), np.zeros(8), umax, out)
-    assert np.isnan(out).all()                 # NaN is not clipped into range (the step holds then)
+    assert base._ARRAY_LIMITS.tolist() == [v for n in base._ARRAY_FIELDS for v in OBSERVATION_LIMITS[n].tolist()]
+    ranges = base._SCALAR_RANGES
+    assert ranges == tuple(OBSERVATION_LIMITS[n] for n in base._SCALAR_FIELDS)
 
 
 def test_the_solutions_read_as_the_per_mode_results():
@@ -111,8 +91,9 @@ def test_the_mmftcs_blend_of_arrays_is_its_blend_of_results():
     assert isinstance(sol, Solutions)
     u1, s1, i1 = ctrl.combine(obs, sol, rec)
     u2, s2, i2 = ctrl.combine(obs, dict(sol.items()), rec)
-    np.testing.assert_array_equal(u1, u2)
-    assert s1 == s2 and i1 == i2
+    np.testing.assert_allclose(u1, u2, rtol=1e-14, atol=1e-12)     # a dot product, not the loop's order
+    assert s1 == s2 and i1.keys() == i2.keys()
+    assert all(i1[k] == pytest.approx(i2[k], rel=1e-14, abs=1e-14) for k in i1)
 
 
 def test_the_kernel_normalises_theta_as_normalise_does():
@@ -165,3 +146,32 @@ def test_a_stack_of_estimated_designs_is_the_designs():
     for i, m in enumerate(MODES):
         if (np.maximum(sig[i], bank.config.mpc.min_sigma) != bank.controllers[m].problem.sigma).any():
             np.testing.assert_array_equal(stack[i], bank.design(m, ctx.v, ctx.mu, sig[i].tolist()).P)
+
+
+def test_the_compiled_observer_update_is_the_numpy_one():
+    """``observer.update_one`` (one equation, the joint least squares) against the numpy update, on
+    the observer states of a run with a stuck steer and motor offsets."""
+    import dataclasses
+
+    from mmftc.bench import _representative
+    from mmftc.control.observer import StuckFaultObserver
+    sc, obs, ctrl = _representative()
+    fast = ctrl.bank.observer
+    assert fast.compiled
+    slow = StuckFaultObserver(fast.scaling, fast.u_max, fast.config, fast.S, compiled=False)
+    st = ctrl.state.observer
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        x = obs.x + rng.normal(0, 1e-3, 8)
+        dh = rng.normal(0, 1, 6) * np.r_[1e-3, 1e-3, 50, 50, 50, 50]
+        s0 = dataclasses.replace(st, delta_hat=dh)
+        a, b = fast.update(s0, x), slow.update(s0, x)
+        np.testing.assert_allclose(a.delta_raw, b.delta_raw, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(a.delta_hat, b.delta_hat, rtol=1e-9, atol=1e-12)
+        (Ma, ra), = a.equations
+        (Mb, rb), = b.equations
+        np.testing.assert_allclose(Ma, Mb, rtol=1e-15, atol=0)
+        np.testing.assert_allclose(ra, rb, rtol=1e-12, atol=1e-15)
+    for cfg in (dict(horizon=3), dict(structure="decoupled")):        # the numpy path, not the kernel
+        other = dataclasses.replace(fast.config, **cfg)
+        assert not StuckFaultObserver(fast.scaling, fast.u_max, other, fast.S).compiled

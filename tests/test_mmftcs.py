@@ -183,7 +183,7 @@ def test_the_bench_kernel_floor_records_the_steps_kernels():
     res = kernel_floor(ctrl, obs, 3)
     parts, calls = res["mmftcs_step_kernel_floor_parts_us"], res["mmftcs_step_kernel_floor_calls"]
     assert {"vehicle.kernels.linearise", "recognizer.fastestimate.recognize",
-            "control.observer: np.linalg.solve"} <= set(parts)
+            "control.observer.update_one"} <= set(parts)
     assert "control.riccati.unconstrained_all" in parts or ctrl.bank.qp_method == "condensed"
     assert all(v > 0 for v in parts.values()) and set(calls) == set(parts)
     assert res["mmftcs_step_kernel_floor_us"] == pytest.approx(sum(parts.values()))

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from mmftc._jit import njit, use_compiled
+from mmftc._jit import use_compiled
 from mmftc.control.base import Status
 from mmftc.control.lqr_mpc import (LQRMPC, STATUS_OK, LQRDesign, MPCConfig, MPCResult, StepModel,
                                    design_lqr, predict_free, predict_over_delay, step_model)
@@ -130,9 +130,11 @@ class Solutions(Mapping):
     def __init__(self, modes: list[int], U: np.ndarray, status: np.ndarray, slack: np.ndarray,
                  iterations: np.ndarray):
         self.modes, self.U, self.status, self.slack, self.iterations = modes, U, status, slack, iterations
-        self._row = {n: i for i, n in enumerate(modes)}
+        self._row: dict[int, int] | None = None
 
     def __getitem__(self, mode: int) -> MPCResult:
+        if self._row is None:
+            self._row = {n: i for i, n in enumerate(self.modes)}
         i = self._row[mode]
         return MPCResult(u=self.U[i], status=Status(int(self.status[i])), slack=float(self.slack[i]),
                          iterations=int(self.iterations[i]))
@@ -142,26 +144,6 @@ class Solutions(Mapping):
 
     def __len__(self) -> int:
         return len(self.modes)
-
-
-@njit(cache=True)
-def blend(lam, U, slack, umax, out):
-    """out = sum_t lam_t U_t (in the order of the rows, from 0), clipped to +-umax; returns
-    sum_t lam_t slack_t (eq. 23 of the paper with ``MMFTCSController.combine``'s record)."""
-    for j in range(out.shape[0]):
-        out[j] = 0.0
-    s = 0.0
-    for m in range(U.shape[0]):
-        w = lam[m]
-        for j in range(out.shape[0]):
-            out[j] += w * U[m, j]
-        s += w * slack[m]
-    for j in range(out.shape[0]):
-        if out[j] < -umax[j]:
-            out[j] = -umax[j]
-        elif out[j] > umax[j]:
-            out[j] = umax[j]
-    return s
 
 
 class ControllerBank:
@@ -199,6 +181,7 @@ class ControllerBank:
         """Start each mode's active-set solve from its last active set (a cache: the same optimum)."""
         self._fast_stack: dict[tuple, tuple] = {}
         self._pp_cache: dict[tuple, np.ndarray] = {}
+        self._zeros_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         """The stacks of designs for estimated sigmas (``_solve_compiled``), by grid speed, friction and
         the rounded sigmas of the rows that are not the modes' own."""
         self._qw_cache: dict[tuple, np.ndarray] = {}
@@ -488,19 +471,18 @@ class ControllerBank:
         self.envelope_handovers = 0
         rws.unconstrained(sample, shared, QPModes(SIG, DH, PP, QW))
         # the envelope's beta and gamma rows, which the active set does not hold: a mode whose
-        # optimum leaves them goes to the condensed QP (the same problem, every row)
-        body = np.zeros(len(modes), dtype=np.bool_)
-        if soft:
-            ric.body_violations(rws.YO, float(lims[0]), float(lims[1]), body)
+        # optimum leaves them (rws.BODY) goes to the condensed QP (the same problem, every row)
+        body = rws.BODY
         feas_all = rws.FEAS & ~body
         self._last_feas = feas_all
         su = shared.u_scale
-        U = (rws.ZU[:, 0, :] * su).clip(rws.LO, rws.HI)
+        U = rws.U0.copy()
         M = len(modes)
+        if feas_all.all():
+            zi, zf = self._zeros(M)
+            return Solutions(modes, U, zi, zf, zi)
         status_all, slack_all, iters_all = np.zeros(M, dtype=np.int64), np.zeros(M), np.zeros(M, dtype=np.int64)
         out = Solutions(modes, U, status_all, slack_all, iters_all)
-        if feas_all.all():
-            return out
         for i, (n, feasible, leaves) in enumerate(zip(modes, feas_all.tolist(), body.tolist())):
             if feasible:
                 continue
@@ -524,6 +506,16 @@ class ControllerBank:
             U[i] = r.u
             status_all[i], slack_all[i], iters_all[i] = r.status, r.slack, r.iterations
         return out
+
+    def _zeros(self, M: int) -> tuple[np.ndarray, np.ndarray]:
+        """Read-only zeros (M) of int and float: the status, slack and iterations of a solve in which
+        every mode's optimum was feasible."""
+        z = self._zeros_cache.get(M)
+        if z is None:
+            zi, zf = np.zeros(M, dtype=np.int64), np.zeros(M)
+            zi.flags.writeable = zf.flags.writeable = False
+            z = self._zeros_cache[M] = (zi, zf)
+        return z
 
     @property
     def binding(self) -> np.ndarray | None:

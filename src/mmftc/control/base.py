@@ -27,7 +27,6 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from mmftc._jit import njit, use_compiled
 
 
 @dataclass(frozen=True)
@@ -85,12 +84,15 @@ class Observation:
         x, ref, u = self.x, self.ref, self.u_prev
         if (type(x) is np.ndarray and type(ref) is np.ndarray and type(u) is np.ndarray
                 and x.dtype is _F64 and ref.dtype is _F64 and u.dtype is _F64
-                and x.ndim == 1 and ref.ndim == 1 and u.ndim == 1 and use_compiled()
+                and x.shape == (8,) and ref.shape == (8,) and u.shape == (6,)
                 and self.mu_wheels is None and self.x_noise_std is None and self.noise_scale is None):
-            # the usual observation, in one compiled check (the same limits; problems() names the field)
+            # the usual observation, in one vectorised check (the same limits; problems() names the field)
             sc = (self.v, self.v_ref, self.delta_driver, self.mu, self.ax, self.ay, self.t)
             if all([isinstance(a, float) for a in sc]):
-                return _plain_valid(x, ref, u, *sc, _STATE_LIMITS, _U_LIMITS, _SCALAR_LIMITS)
+                for a, (lo, hi) in zip(sc, _SCALAR_RANGES):
+                    if not lo <= a <= hi:           # NaN fails
+                        return False
+                return self.mu > 0.0 and bool((np.abs(np.concatenate((x, ref, u))) <= _ARRAY_LIMITS).all())
         return not self.problems(first=True)
 
     def problems(self, first: bool = False) -> list[str]:
@@ -175,7 +177,6 @@ given, four frictions in (0, 1.5]; ``x_noise_std``, when given, eight standard d
 [0, 1].  A value outside,
 or not finite, makes the observation not ``valid``."""
 _ARRAY_FIELDS = ("x", "ref", "u_prev")
-_U_LIMITS = OBSERVATION_LIMITS["u_prev"]
 _F64 = np.dtype(np.float64)
 
 
@@ -188,27 +189,9 @@ def _within(value, shape: tuple, lo: float, hi: float, lo_open: bool) -> bool:
         return False
     return a.shape == shape and bool((((a > lo) if lo_open else (a >= lo)) & (a <= hi)).all())
 _SCALAR_FIELDS = ("v", "v_ref", "delta_driver", "mu", "ax", "ay", "t")
-_SCALAR_LIMITS = np.array([OBSERVATION_LIMITS[n] for n in _SCALAR_FIELDS], dtype=float)
-"""(7, 2) the scalar fields' (lowest, highest), in the order of ``_SCALAR_FIELDS``."""
-
-
-@njit(cache=True)
-def _plain_valid(x, ref, u, v, v_ref, delta_driver, mu, ax, ay, t, lim_x, lim_u, lim_s):
-    """:attr:`Observation.valid` for float arrays and scalars, with no optional field given: every
-    entry within its limit (NaN fails every comparison), mu > 0."""
-    if x.shape[0] != 8 or ref.shape[0] != 8 or u.shape[0] != 6:
-        return False
-    for i in range(8):
-        if not (abs(x[i]) <= lim_x[i] and abs(ref[i]) <= lim_x[i]):
-            return False
-    for i in range(6):
-        if not abs(u[i]) <= lim_u[i]:
-            return False
-    s = (v, v_ref, delta_driver, mu, ax, ay, t)
-    for i in range(7):
-        if not (lim_s[i, 0] <= s[i] <= lim_s[i, 1]):
-            return False
-    return mu > 0.0
+_ARRAY_LIMITS = np.concatenate([OBSERVATION_LIMITS[n] for n in _ARRAY_FIELDS])
+"""(22) the limits of x, ref and u_prev in a row (``Observation.valid``'s vectorised check)."""
+_SCALAR_RANGES = tuple(OBSERVATION_LIMITS[n] for n in _SCALAR_FIELDS)
 
 
 def safe_hold(u_last, obs: Observation) -> np.ndarray:

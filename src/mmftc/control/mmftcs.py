@@ -25,7 +25,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from mmftc.control.bank import Solutions, blend
+from mmftc.control.bank import Solutions
 from mmftc.control.bank_controller import BANK_PARAMS, BankController, BankControllerState
 from mmftc.control.base import Status
 from mmftc.control.registry import Param
@@ -376,12 +376,11 @@ class MMFTCSController(_Recognising):
     def combine(self, obs, results, rec):
         lam = rec.lambdas
         if isinstance(results, Solutions) and results.modes == _MODE_LIST:     # the compiled solve's arrays
-            u = np.empty(6)
-            slack = blend(np.asarray(lam, dtype=float), results.U, results.slack, self._lim[0], u)
+            umax = self._lim[0]
             info = lambda_info(lam)
             info["mode_used"] = float(MODES[int(lam.argmax())])
-            info["slack"] = float(slack)
-            return u, Status(int(results.status.max())), info
+            info["slack"] = float(lam @ results.slack)
+            return (lam @ results.U).clip(-umax, umax), Status(int(results.status.max())), info
         u = np.zeros(6)
         for m, w in zip(MODES, lam):
             u += w * results[m].u

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mmftc._jit import njit, use_compiled
 from mmftc.control.lqr_mpc import StepModel
 from mmftc.control.scaling import Scaling
 from mmftc.vehicle.model import S_STEER
@@ -96,8 +97,12 @@ class ObserverState:
 class StuckFaultObserver:
     """Estimates Delta_u from prediction errors; see the module docstring."""
 
-    def __init__(self, scaling: Scaling, u_max, config: ObserverConfig | None = None, S=S_STEER):
+    def __init__(self, scaling: Scaling, u_max, config: ObserverConfig | None = None, S=S_STEER,
+                 compiled: bool | None = None):
         self.config = config or ObserverConfig()
+        self.compiled = use_compiled(compiled) and self.config.horizon == 1 and self.config.structure == "joint"
+        """The paper's observer (one equation, the joint least squares) in one compiled call
+        (:func:`update_one`); the numpy below otherwise, and as the reference."""
         self.scaling = scaling
         self.u_max = np.asarray(u_max, dtype=float)
         self.S = np.asarray(S, dtype=float)
@@ -118,6 +123,12 @@ class StuckFaultObserver:
         cfg = self.config
         sx, su = self._sx, self._su
         xi, m, u_d = state.pending
+        if self.compiled:
+            Ms, rs, raw, new = np.empty((8, 6)), np.empty(8), np.empty(6), np.empty(6)
+            if update_one(np.asarray(x, dtype=float), xi, m.Phi, m.B_xi, m.g, u_d, self.S, su, sx,
+                          float(cfg.regularisation), float(cfg.S), self.u_max, state.delta_hat, float(cfg.filter_gain),
+                          Ms, rs, raw, new):
+                return ObserverState(delta_hat=new, delta_raw=raw, equations=((Ms, rs),), pending=None)
         # y(k) = Phi xi + B_xi w + g + S w,  w = u_d + Delta
         Mw = m.B_xi + self.S
         resid = np.asarray(x, dtype=float) - (m.Phi @ xi + m.g + Mw @ u_d)
@@ -187,3 +198,66 @@ class StuckFaultObserver:
         """Remember this sample (its xi, step model and the command sent) for the next update."""
         return ObserverState(delta_hat=state.delta_hat, delta_raw=state.delta_raw, equations=state.equations,
                              pending=(np.array(xi, dtype=float), model, np.array(u_cmd, dtype=float)))
+
+
+@njit(cache=True)
+def update_one(x, xi, Phi, Bxi, g, u_d, S, su, sx, reg, weight, u_max, dhat, gain, Ms, rs, raw, new):
+    """:meth:`StuckFaultObserver.update` with one equation and the joint least squares (the paper's
+    eqs. 19-21 and the filter), into ``Ms`` (8, 6) and ``rs`` (8), the scaled equation, ``raw`` and
+    ``new`` (6), the raw and the filtered offsets: the normal equations ``(reg I + weight Ms'Ms)
+    Delta = weight Ms' rs`` solved by their Cholesky factor (the numpy path's LU solve, to
+    round-off).  False, with nothing solved, where the normal matrix is not positive definite
+    (not with reg > 0 and finite data): the numpy path then decides.  NaN in the data gives NaN
+    offsets, as numpy's solve does.  (The loops run to the arrays' sizes, not to constants: numba
+    would unroll them all, which costs more to compile than it saves on a 6 x 6 system.)"""
+    ny, nu = Ms.shape[0], Ms.shape[1]
+    for i in range(ny):
+        p = 0.0
+        for k in range(ny):
+            p += Phi[i, k] * xi[k]
+        q = 0.0
+        for a in range(nu):
+            mw = Bxi[i, a] + S[i, a]
+            q += mw * u_d[a]
+            Ms[i, a] = mw * su[a] / sx[i]
+        rs[i] = (x[i] - ((p + g[i]) + q)) / sx[i]
+    L = np.empty((nu, nu))
+    h = np.empty(nu)
+    for a in range(nu):
+        s = 0.0
+        for i in range(ny):
+            s += weight * Ms[i, a] * rs[i]
+        h[a] = s
+        for b in range(a + 1):      # the Cholesky factor, row by row, of reg I + weight Ms'Ms
+            s = 0.0
+            for i in range(ny):
+                s += weight * Ms[i, a] * Ms[i, b]
+            if a == b:
+                s += reg
+            for k in range(b):
+                s -= L[a, k] * L[b, k]
+            if a == b:
+                if not s > 0.0:
+                    return False
+                L[a, a] = np.sqrt(s)
+            else:
+                L[a, b] = s / L[b, b]
+    for a in range(nu):             # L y = h, then L' Delta = y
+        s = h[a]
+        for k in range(a):
+            s -= L[a, k] * h[k]
+        h[a] = s / L[a, a]
+    for a in range(nu - 1, -1, -1):
+        s = h[a]
+        for k in range(a + 1, nu):
+            s -= L[k, a] * h[k]
+        h[a] = s / L[a, a]
+    for a in range(nu):
+        r = h[a] * su[a]
+        if r < -u_max[a]:
+            r = -u_max[a]
+        elif r > u_max[a]:
+            r = u_max[a]
+        raw[a] = r
+        new[a] = dhat[a] + gain * (r - dhat[a])
+    return True

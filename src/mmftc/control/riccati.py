@@ -93,19 +93,8 @@ class RiccatiOptimum(NamedTuple):
     LO: np.ndarray
     HI: np.ndarray
     FEAS: np.ndarray
-
-
-@njit(cache=True)
-def body_violations(YO, lim_beta, lim_gamma, out):
-    """out[m]: whether mode m's predicted beta or gamma (the scaled outputs YO (M, rho, 8)) leaves
-    its limit: the envelope's rows the active set does not hold (``ControllerBank`` hands such a
-    mode to the condensed QP)."""
-    for m in range(YO.shape[0]):
-        v = False
-        for j in range(YO.shape[1]):
-            if abs(YO[m, j, 0]) > lim_beta or abs(YO[m, j, 1]) > lim_gamma:
-                v = True
-        out[m] = v
+    BODY: np.ndarray
+    U0: np.ndarray
 
 
 def resolve_method(method: str, horizon: int) -> str:
@@ -146,7 +135,10 @@ def unconstrained_all(sample, shared, modes, fac, opt):
     factors, filled for leaders) and ``opt`` a :class:`RiccatiOptimum` (ZU (M, rho, 6) the scaled
     inputs, ZX (M, rho + 1, 8) the scaled states z_j, YO (M, rho, 8) the scaled outputs y_{j+1};
     BLOu, BHIu (M, rho, 6) the scaled command bounds, RATE (M, 2) the scaled steer-rate bound
-    between steps; LO, HI (M, 6) the first step's command bounds (SI); FEAS (M)).
+    between steps; LO, HI (M, 6) the first step's command bounds (SI); FEAS (M); BODY (M) whether
+    the predicted beta or gamma leaves its soft limit (``lims8[:2]``; with soft limits only), the
+    envelope's rows the active set does not hold, so that ``ControllerBank`` hands such a mode to
+    the condensed QP; U0 (M, 6) the first step's command, SI, within [LO, HI]).
     """
     Phi, Bxi, g, xi0, REF, xi_ref, steer_now, umax, lims8 = sample
     lims = lims8[2:]
@@ -154,7 +146,7 @@ def unconstrained_all(sample, shared, modes, fac, opt):
     soft, s_rear = shared.soft, shared.s_rear
     SIG, DH, PP, QW = modes
     A, AqA, Bm, Gm, bv, Cv, sd, LEAD, Lst, Yst, Pst = fac
-    ZU, ZX, YO, BLOu, BHIu, RATE, LO, HI, FEAS = opt
+    ZU, ZX, YO, BLOu, BHIu, RATE, LO, HI, FEAS, BODY, U0 = opt
     rho = REF.shape[0]
     n_modes = SIG.shape[0]
     for i in range(8):
@@ -363,6 +355,19 @@ def unconstrained_all(sample, shared, modes, fac, opt):
         FEAS[mo] = feas
         if not ok:
             LEAD[mo] = -1                     # no factorisation: the condensed QP decides
+        leaves = False
+        if soft:
+            for j in range(rho):
+                if abs(YO[mo, j, 0]) > lims8[0] or abs(YO[mo, j, 1]) > lims8[1]:
+                    leaves = True
+        BODY[mo] = leaves
+        for a in range(6):                    # (ZU[:, 0] * su).clip(LO, HI), NaN kept
+            u = ZU[mo, 0, a] * su[a]
+            if u < LO[mo, a]:
+                u = LO[mo, a]
+            elif u > HI[mo, a]:
+                u = HI[mo, a]
+            U0[mo, a] = u
 
 
 class RiccatiWorkspace:
@@ -391,6 +396,8 @@ class RiccatiWorkspace:
         self.LO = np.zeros((M, 6))
         self.HI = np.zeros((M, 6))
         self.FEAS = np.zeros(M, dtype=np.bool_)
+        self.BODY = np.zeros(M, dtype=np.bool_)
+        self.U0 = np.zeros((M, 6))
         kmax = 8 * rho + 1
         self.U = np.zeros((rho, 6))
         self.S = np.zeros((rho, 2))
@@ -413,7 +420,7 @@ class RiccatiWorkspace:
                                   self.Lst, self.Yst, self.Pst)
         """The recursion's factors (the arrays above), as the kernels take them."""
         self.opt = RiccatiOptimum(self.ZU, self.ZX, self.YO, self.BLOu, self.BHIu, self.RATE, self.LO,
-                                  self.HI, self.FEAS)
+                                  self.HI, self.FEAS, self.BODY, self.U0)
         """The unconstrained optima (the arrays above)."""
         self.mem = ActiveSetMemory(self.U, self.S, self.YP, self.act, self.lam, self.nact, self.inA, self.free,
                                    self.lam_s, self.slot, self.Mm, self.Lm, self.Vu, self.Vo, self.vs,
