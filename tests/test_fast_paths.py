@@ -69,7 +69,7 @@ def test_the_solutions_read_as_the_per_mode_results():
     r = sol[MODES[1]]
     assert r.status is Status.FALLBACK and r.slack == 1.0 and r.iterations == 1
     np.testing.assert_array_equal(r.u, U[1])
-    assert max(x.status for x in sol.values()) == Status.FALLBACK
+    assert max(x.status for x in sol.values()) == Status.FALLBACK == sol.worst
     with pytest.raises(KeyError):
         sol[99]
 
@@ -136,12 +136,20 @@ def test_a_stack_of_estimated_designs_is_the_designs():
     sig[5, 0] = 0.27
     dl = np.zeros((8, 6))
     bank._pp_cache.clear()
+    bank._raw_cache.clear()
     a = bank.solve(ctx, MODES, np.zeros(6), (sig, dl))
-    assert len(bank._pp_cache) == 1
-    b = bank.solve(ctx, MODES, np.zeros(6), (sig, dl))
-    assert len(bank._pp_cache) == 1
+    assert len(bank._pp_cache) == 1 and len(bank._raw_cache) == 1
+    b = bank.solve(ctx, MODES, np.zeros(6), (sig, dl))         # the same sigmas: the stack by them
+    assert len(bank._pp_cache) == 1 and len(bank._raw_cache) == 1
+    bank._raw_cache.clear()
+    c = bank.solve(ctx, MODES, np.zeros(6), (sig, dl))         # made again from the rounded designs
     for m in MODES:
         np.testing.assert_array_equal(a[m].u, b[m].u)
+        np.testing.assert_array_equal(a[m].u, c[m].u)
+    sig2 = sig.copy()
+    sig2[2, 2:] = 0.6300001                 # other sigmas, the same rounded designs
+    bank.solve(ctx, MODES, np.zeros(6), (sig2, dl))
+    assert len(bank._pp_cache) == 1 and len(bank._raw_cache) == 2
     (stack,) = bank._pp_cache.values()
     for i, m in enumerate(MODES):
         if (np.maximum(sig[i], bank.config.mpc.min_sigma) != bank.controllers[m].problem.sigma).any():

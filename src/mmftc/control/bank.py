@@ -117,6 +117,8 @@ SIGMA_STEP = 0.05
 Riccati schedule is cached per mode, grid speed, road friction and sigma rounded to this step."""
 _PP_CACHE_MAX = 4096
 """Most stacks of estimated-sigma designs ``ControllerBank`` keeps (emptied when full)."""
+_RAW_CACHE_MAX = 512
+"""Most stacks ``ControllerBank`` keeps by the estimated sigmas as given (emptied when full)."""
 
 
 class Solutions(Mapping):
@@ -125,12 +127,20 @@ class Solutions(Mapping):
     :class:`MPCResult` (built when asked for), so that a blend of every mode takes the arrays and
     no result object is made per mode (``MMFTCSController.combine``)."""
 
-    __slots__ = ("modes", "U", "status", "slack", "iterations", "_row")
+    __slots__ = ("modes", "U", "status", "slack", "iterations", "_row", "_worst")
 
     def __init__(self, modes: list[int], U: np.ndarray, status: np.ndarray, slack: np.ndarray,
-                 iterations: np.ndarray):
+                 iterations: np.ndarray, worst: Status | None = None):
         self.modes, self.U, self.status, self.slack, self.iterations = modes, U, status, slack, iterations
         self._row: dict[int, int] | None = None
+        self._worst = worst
+
+    @property
+    def worst(self) -> Status:
+        """The largest status of the modes (``Status.OK`` where every QP was solved)."""
+        if self._worst is None:
+            self._worst = Status(int(self.status.max())) if len(self.modes) else Status.OK
+        return self._worst
 
     def __getitem__(self, mode: int) -> MPCResult:
         if self._row is None:
@@ -182,6 +192,10 @@ class ControllerBank:
         self._fast_stack: dict[tuple, tuple] = {}
         self._pp_cache: dict[tuple, np.ndarray] = {}
         self._zeros_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._raw_cache: dict[tuple, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        """The (sigma, P, weights) stacks of ``_solve_compiled`` by the estimated sigmas as given
+        (before clipping and rounding), so that a sample with the sigmas of one before it pays a
+        dict lookup."""
         """The stacks of designs for estimated sigmas (``_solve_compiled``), by grid speed, friction and
         the rounded sigmas of the rows that are not the modes' own."""
         self._qw_cache: dict[tuple, np.ndarray] = {}
@@ -367,8 +381,16 @@ class ControllerBank:
         if magnitudes is None:
             DH = np.where(MASK, np.asarray(delta_hat, dtype=float)[None, :], 0.0)
         else:
-            sig_in = np.maximum(np.asarray(magnitudes[0], dtype=float), cfg.min_sigma)
             DH = np.ascontiguousarray(magnitudes[1], dtype=float)
+            mag = np.ascontiguousarray(magnitudes[0], dtype=float)
+            # the sigmas, designs and weights for these estimated sigmas: the same as the sample
+            # before's most of the time (a dict lookup), else made below and remembered
+            r_key = (v_key, mag.tobytes())
+            hit = self._raw_cache.get(r_key)
+            if hit is not None:
+                SIG, PP, QW = hit
+                return self._solve_stack(ctx, modes, SIG, DH, PP, QW)
+            sig_in = np.maximum(mag, cfg.min_sigma)
             other = (sig_in != SIG).any(axis=1)   # designs the stack does not hold
             if other.any():
                 # the stack with those rows' designs (``design``'s, rounded to SIGMA_STEP), cached
@@ -386,6 +408,14 @@ class ControllerBank:
                 PP = got
             SIG = sig_in
             QW = self._weights(SIG, ctx.mu)
+            if len(self._raw_cache) >= _RAW_CACHE_MAX:
+                self._raw_cache.clear()
+            self._raw_cache[r_key] = (SIG, PP, QW)
+        return self._solve_stack(ctx, modes, SIG, DH, PP, QW)
+
+    def _solve_stack(self, ctx: StepContext, modes: list[int], SIG, DH, PP, QW) -> Mapping[int, MPCResult]:
+        """The modes' QPs for these sigmas, offsets, terminal weights and tracking weights (M rows
+        each): the Riccati kernel, or the condensed QPs (DAQP where a constraint is active)."""
         if self._ric is not None:
             return self._solve_riccati(ctx, modes, SIG, DH, PP, QW)
         ws = self._condensed(ctx, SIG, DH, PP, QW)
@@ -480,7 +510,7 @@ class ControllerBank:
         M = len(modes)
         if feas_all.all():
             zi, zf = self._zeros(M)
-            return Solutions(modes, U, zi, zf, zi)
+            return Solutions(modes, U, zi, zf, zi, Status.OK)
         status_all, slack_all, iters_all = np.zeros(M, dtype=np.int64), np.zeros(M), np.zeros(M, dtype=np.int64)
         out = Solutions(modes, U, status_all, slack_all, iters_all)
         for i, (n, feasible, leaves) in enumerate(zip(modes, feas_all.tolist(), body.tolist())):

@@ -234,6 +234,7 @@ class BankController(StatefulController):
         self.bank = ControllerBank(vehicle, Ts, config if config is not None else bank_config(**bank_params), modes)
         self._lim = (np.asarray(vehicle.limits.u_max, dtype=float), np.asarray(vehicle.limits.rate_max[:2]) * Ts)
         self._steer_lim = tuple((float(self._lim[0][i]), float(self._lim[1][i])) for i in (0, 1))
+        self._umax_list = self._lim[0].tolist()
         """Per steer (front, rear): its angle limit and its rate limit per sample, as floats."""
         self._x_scale = np.asarray(self.bank.scaling.x_scale, dtype=float)
         self._s_rear = float(self.bank.S[3, 1])
@@ -294,16 +295,15 @@ class BankController(StatefulController):
         limited from what healthy steers would have delivered before (``state.steer_prev``, a model
         of them driven by the commands, not the measured steer: a steer stuck where it is must not
         make the model's steer stay there too), every entry to its magnitude limit."""
-        u = np.asarray(u_prev, dtype=float)
-        prev = u if state.steer_prev is None else state.steer_prev
-        umax = self._lim[0]
-        out = np.minimum(np.maximum(u, -umax), umax)
+        u = np.asarray(u_prev, dtype=float).tolist()
+        prev = u if state.steer_prev is None else state.steer_prev.tolist()
+        out = [min(max(x, -m), m) for x, m in zip(u, self._umax_list)]
         for i, (angle, step) in enumerate(self._steer_lim):
             # the steer rate, then the angle (ActuatorLimits.saturate, in floats)
-            p = float(prev[i])
-            x = min(max(float(u[i]), p - step), p + step)
+            p = prev[i]
+            x = min(max(u[i], p - step), p + step)
             out[i] = min(max(x, -angle), angle)
-        return out
+        return np.array(out)
 
     def reference_path(self, state: BankControllerState, obs: Observation):
         """The reference at k+1..k+rho, (rho, 8), that the LQR-MPCs track (``preview``), and the new
@@ -456,12 +456,13 @@ class BankController(StatefulController):
         step = self.supervisor.torque_step / (1 + self._D)
         limited = False
         if step > 0.0 and ctx.umax is not None:
-            prev = obs.u_prev
+            grip = ctx.umax[8:12].tolist()
+            prev = np.asarray(obs.u_prev, dtype=float)[2:6].tolist()
+            now = np.asarray(u, dtype=float)[2:6].tolist()
             out = None
             for i in range(4):
-                room = step * float(ctx.umax[8 + i])
-                p = float(prev[2 + i])
-                t = float(u[2 + i])
+                room = step * grip[i]
+                p, t = prev[i], now[i]
                 c = min(max(t, p - room), p + room)
                 if c != t:
                     if out is None:

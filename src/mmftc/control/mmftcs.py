@@ -27,7 +27,6 @@ import numpy as np
 
 from mmftc.control.bank import Solutions
 from mmftc.control.bank_controller import BANK_PARAMS, BankController, BankControllerState
-from mmftc.control.base import Status
 from mmftc.control.registry import Param
 from mmftc.control.supervisor import SupervisorConfig
 from mmftc.errors import UserInputError
@@ -165,7 +164,7 @@ _FAULTY = np.array([i for i, m in enumerate(MODES) if m != NORMAL_MODE])
 
 
 def lambda_info(lam) -> dict:
-    return dict(zip(_LAMBDA_COLUMNS, map(float, lam)))
+    return dict(zip(_LAMBDA_COLUMNS, np.asarray(lam, dtype=float).tolist()))
 
 
 class _Recognising(BankController):
@@ -380,7 +379,7 @@ class MMFTCSController(_Recognising):
             info = lambda_info(lam)
             info["mode_used"] = float(MODES[int(lam.argmax())])
             info["slack"] = float(lam @ results.slack)
-            return (lam @ results.U).clip(-umax, umax), Status(int(results.status.max())), info
+            return (lam @ results.U).clip(-umax, umax), results.worst, info
         u = np.zeros(6)
         for m, w in zip(MODES, lam):
             u += w * results[m].u
