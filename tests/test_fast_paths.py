@@ -114,10 +114,12 @@ def test_the_kernel_normalises_theta_as_normalise_does():
         theta = np.empty(8)
         args = [np.empty(6) for _ in range(5)]
         lam = np.empty(8)
+        # the kernel's named tuples, passed as the recognizer passes them: plain tuples, by position
         fastestimate.recognize(state.window, r, u, 1.0, rec.estimator.scale, np.empty_like(state.window),
-                               SlopeMemory(state.slope, state.info), SlopeMemory(args[0], args[1]), rec.design,
-                               np.zeros(6), EstimateOut(theta, np.empty((8, 6)), np.empty((8, 6)),
-                                                        np.empty(6, dtype=np.int64), *args[2:]), lam)
+                               tuple(SlopeMemory(state.slope, state.info)), tuple(SlopeMemory(args[0], args[1])),
+                               tuple(rec.design), np.zeros(6),
+                               tuple(EstimateOut(theta, np.empty((8, 6)), np.empty((8, 6)),
+                                                 np.empty(6, dtype=np.int64), *args[2:])), lam)
         np.testing.assert_array_equal(lam, normalise(theta))
     # every degree zero (a window that weighs nothing): uniform, as normalise gives
     zero = np.zeros(8)

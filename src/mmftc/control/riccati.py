@@ -142,8 +142,7 @@ def unconstrained_all(sample, shared, modes, fac, opt):
     """
     Phi, Bxi, g, xi0, REF, xi_ref, steer_now, umax, lims8 = sample
     lims = lims8[2:]
-    sx, su, Fd, step = shared.x_scale, shared.u_scale, shared.F, shared.steer_step
-    soft, s_rear = shared.soft, shared.s_rear
+    sx, su, Fd, step, _slack_q, _slack_l, soft, s_rear = shared      # by position: a QPShared or its tuple
     SIG, DH, PP, QW = modes
     A, AqA, Bm, Gm, bv, Cv, sd, LEAD, Lst, Yst, Pst = fac
     ZU, ZX, YO, BLOu, BHIu, RATE, LO, HI, FEAS, BODY, U0 = opt
@@ -422,6 +421,7 @@ class RiccatiWorkspace:
         self.opt = RiccatiOptimum(self.ZU, self.ZX, self.YO, self.BLOu, self.BHIu, self.RATE, self.LO,
                                   self.HI, self.FEAS, self.BODY, self.U0)
         """The unconstrained optima (the arrays above)."""
+        self._fac_t, self._opt_t = tuple(self.fac), tuple(self.opt)
         self.mem = ActiveSetMemory(self.U, self.S, self.YP, self.act, self.lam, self.nact, self.inA, self.free,
                                    self.lam_s, self.slot, self.Mm, self.Lm, self.Vu, self.Vo, self.vs,
                                    np.zeros((rho, 6)), np.zeros((rho, 2)), np.zeros((rho, 6)),
@@ -429,9 +429,12 @@ class RiccatiWorkspace:
         """The active set's memory (``activeset.ActiveSetMemory``)."""
 
     def unconstrained(self, sample: QPSample, shared: QPShared, modes: QPModes) -> None:
-        """:func:`unconstrained_all` for one sample (``control/problem.py``'s descriptions)."""
+        """:func:`unconstrained_all` for one sample (``control/problem.py``'s descriptions), its
+        named tuples passed as plain ones: the kernel reads them by position, and numba's
+        dispatcher types a plain tuple of arrays in C but a named tuple in Python, about 1 µs per
+        8 fields a call (``activeset`` reads them by name and takes the named ones)."""
         self._lims = np.ascontiguousarray(sample.lims[2:])
-        unconstrained_all(sample, shared, modes, self.fac, self.opt)
+        unconstrained_all(tuple(sample), tuple(shared), tuple(modes), self._fac_t, self._opt_t)
 
     def active_set(self, i: int, shared: QPShared, warm=None, tol: float = ACTIVE_SET_TOL,
                    max_iter: int | None = None):

@@ -35,8 +35,8 @@ import numpy as np
 from mmftc._jit import use_compiled
 from mmftc.faults import MODES, FaultEstimate, MOTOR_LOE_SIGMA, MOTOR_STUCK_DELTA, STEER_LOE_SIGMA, STEER_STUCK_DELTA
 from mmftc.recognizer import fastestimate
-from mmftc.recognizer.estimator import (LOE, NORMAL, OFFSET, STUCK, EstimateDesign, EstimateOut, EstimatorConfig,
-                                        EstimatorState, FaultEstimator, SlopeMemory)
+from mmftc.recognizer.estimator import (LOE, NORMAL, OFFSET, STUCK, EstimateDesign, EstimatorConfig,
+                                        EstimatorState, FaultEstimator)
 from mmftc.recognizer.recognizer import Recognition, Residual, normalise, uniform_weights
 
 # hypothesis index per group: 0 normal, 1 loss of effectiveness, 2 stuck
@@ -246,6 +246,10 @@ class EstimatingRecognizer:
             np.array([t[0] for t in _TYPICAL]), np.array([t[1] for t in _TYPICAL]), hyp, self._active,
             float(ec.persistence), 1.0 if self.config.variant_blend else 0.0)
         """The settings the compiled kernel reads (``fastestimate.EstimateDesign``)."""
+        self._design_fields = tuple(self.design)
+        """The same as a plain tuple, as the kernel is called: numba's dispatcher types a plain
+        tuple of arrays in C and a named tuple in Python (about 1 µs per 8 fields a call), and the
+        kernel unpacks it by position either way."""
 
     def noise_factors(self, offset_std) -> tuple[float, float]:
         """:func:`noise_factors` with the estimator's scales."""
@@ -374,10 +378,11 @@ class EstimatingRecognizer:
         kind = np.empty(6, dtype=np.int64)
         est_s, est_d, conf = np.empty(6), np.empty(6), np.empty(6)
         u_cmd = np.asarray(residual.u_cmd, dtype=float)
+        # the kernel's named tuples (SlopeMemory, EstimateDesign, EstimateOut) as plain ones, by position
         fastestimate.recognize(state.window, np.asarray(residual.delta_raw, dtype=float), u_cmd, float(residual.trust),
-                               self.estimator.scale, window, SlopeMemory(state.slope, state.info),
-                               SlopeMemory(slope, info), self.design, np.asarray(dhat, dtype=float),
-                               EstimateOut(theta, sigma, delta, kind, est_s, est_d, conf), lam)
+                               self.estimator.scale, window, (state.slope, state.info), (slope, info),
+                               self._design_fields, np.asarray(dhat, dtype=float),
+                               (theta, sigma, delta, kind, est_s, est_d, conf), lam)
         kinds = tuple(kind.tolist())
         est = FaultEstimate(kind=kinds, sigma=tuple(est_s.tolist()), delta=tuple(est_d.tolist()),
                             stuck=tuple([k == STUCK for k in kinds]), confidence=tuple(conf.tolist()))
