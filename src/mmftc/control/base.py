@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from enum import IntEnum
+from operator import le as _le
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -92,7 +93,9 @@ class Observation:
                 for a, (lo, hi) in zip(sc, _SCALAR_RANGES):
                     if not lo <= a <= hi:           # NaN fails
                         return False
-                return self.mu > 0.0 and bool((np.abs(np.concatenate((x, ref, u))) <= _ARRAY_LIMITS).all())
+                # |entry| <= limit on Python floats (NaN fails); a few ufunc calls cost more here
+                entries = np.concatenate((x, ref, u)).tolist()
+                return self.mu > 0.0 and all(map(_le, map(abs, entries), _ARRAY_LIMIT_LIST))
         return not self.problems(first=True)
 
     def problems(self, first: bool = False) -> list[str]:
@@ -192,6 +195,7 @@ _SCALAR_FIELDS = ("v", "v_ref", "delta_driver", "mu", "ax", "ay", "t")
 _ARRAY_LIMITS = np.concatenate([OBSERVATION_LIMITS[n] for n in _ARRAY_FIELDS])
 """(22) the limits of x, ref and u_prev in a row (``Observation.valid``'s vectorised check)."""
 _SCALAR_RANGES = tuple(OBSERVATION_LIMITS[n] for n in _SCALAR_FIELDS)
+_ARRAY_LIMIT_LIST = _ARRAY_LIMITS.tolist()
 
 
 def safe_hold(u_last, obs: Observation) -> np.ndarray:
