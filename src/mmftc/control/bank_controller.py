@@ -170,6 +170,8 @@ _DHAT_COLUMNS = tuple(f"dhat_{a}" for a in ACTUATORS)
 _TORQUE_ROWS = np.eye(6)[2:]
 """The supervisor's rows of the four wheel torques in a command."""
 _DIST_COLUMNS = tuple(f"dist_{n}" for n in STATE_NAMES)
+_DIST_Y_COLUMNS = _DIST_COLUMNS + ("dist_y_alpha_f", "dist_y_alpha_r")
+"""The disturbance estimate's columns, then its output disturbance on the slip angles."""
 
 
 def estimate_info(est: FaultEstimate) -> dict[str, float]:
@@ -520,8 +522,7 @@ class BankController(StatefulController):
             info.update(zip(_DHAT_COLUMNS, np.asarray(dhat, dtype=float).tolist()))
         if dst is not None:
             dst = self.bank.disturbance.record(dst, ctx.xi_measured, ctx.model, u_in)
-            info.update(zip(_DIST_COLUMNS, dst.d.tolist()))
-            info.update({"dist_y_alpha_f": float(dst.y[2]), "dist_y_alpha_r": float(dst.y[3])})
+            info.update(zip(_DIST_Y_COLUMNS, dst.d.tolist() + dst.y[2:4].tolist()))
         new = BankControllerState(observer=ost, recognizer=state.recognizer, weights=state.weights,
                                   steer_prev=state.steer_prev, ref_prev=state.ref_prev, disturbance=dst,
                                   u_last=np.array(u, dtype=float),
