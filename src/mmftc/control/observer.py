@@ -108,6 +108,8 @@ class StuckFaultObserver:
         self.S = np.asarray(S, dtype=float)
         """The steer map of the model's layout: an absent rear steer has a zero column, so no
         offset is read on it."""
+        self._L, self._h = np.empty((6, 6)), np.empty(6)
+        """The compiled update's scratch: the normal equations' factor and right-hand side."""
         self._sx = np.asarray(scaling.x_scale)
         self._su = np.asarray(scaling.u_scale)
         self._reg = self.config.regularisation * np.eye(6)
@@ -127,7 +129,7 @@ class StuckFaultObserver:
             Ms, rs, raw, new = np.empty((8, 6)), np.empty(8), np.empty(6), np.empty(6)
             if update_one(np.asarray(x, dtype=float), xi, m.Phi, m.B_xi, m.g, u_d, self.S, su, sx,
                           float(cfg.regularisation), float(cfg.S), self.u_max, state.delta_hat, float(cfg.filter_gain),
-                          Ms, rs, raw, new):
+                          Ms, rs, raw, new, self._L, self._h):
                 return ObserverState(delta_hat=new, delta_raw=raw, equations=((Ms, rs),), pending=None)
         # y(k) = Phi xi + B_xi w + g + S w,  w = u_d + Delta
         Mw = m.B_xi + self.S
@@ -201,7 +203,7 @@ class StuckFaultObserver:
 
 
 @njit(cache=True)
-def update_one(x, xi, Phi, Bxi, g, u_d, S, su, sx, reg, weight, u_max, dhat, gain, Ms, rs, raw, new):
+def update_one(x, xi, Phi, Bxi, g, u_d, S, su, sx, reg, weight, u_max, dhat, gain, Ms, rs, raw, new, L, h):
     """:meth:`StuckFaultObserver.update` with one equation and the joint least squares (the paper's
     eqs. 19-21 and the filter), into ``Ms`` (8, 6) and ``rs`` (8), the scaled equation, ``raw`` and
     ``new`` (6), the raw and the filtered offsets: the normal equations ``(reg I + weight Ms'Ms)
@@ -221,8 +223,6 @@ def update_one(x, xi, Phi, Bxi, g, u_d, S, su, sx, reg, weight, u_max, dhat, gai
             q += mw * u_d[a]
             Ms[i, a] = mw * su[a] / sx[i]
         rs[i] = (x[i] - ((p + g[i]) + q)) / sx[i]
-    L = np.empty((nu, nu))
-    h = np.empty(nu)
     for a in range(nu):
         s = 0.0
         for i in range(ny):
@@ -239,7 +239,7 @@ def update_one(x, xi, Phi, Bxi, g, u_d, S, su, sx, reg, weight, u_max, dhat, gai
             if a == b:
                 if not s > 0.0:
                     return False
-                L[a, a] = np.sqrt(s)
+                L[a, a] = math.sqrt(s)
             else:
                 L[a, b] = s / L[b, b]
     for a in range(nu):             # L y = h, then L' Delta = y
