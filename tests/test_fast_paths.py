@@ -182,6 +182,9 @@ def test_the_compiled_observer_update_is_the_numpy_one():
         (Mb, rb), = b.equations
         np.testing.assert_allclose(Ma, Mb, rtol=1e-15, atol=0)
         np.testing.assert_allclose(ra, rb, rtol=1e-12, atol=1e-15)
+    bad = obs.x.copy()
+    bad[1] = np.nan                          # the kernel's factor fails: the numpy path's NaN offsets
+    assert np.isnan(fast.update(st, bad).delta_raw).all() and np.isnan(slow.update(st, bad).delta_raw).all()
     for cfg in (dict(horizon=3), dict(structure="decoupled")):        # the numpy path, not the kernel
         other = dataclasses.replace(fast.config, **cfg)
         assert not StuckFaultObserver(fast.scaling, fast.u_max, other, fast.S).compiled

@@ -191,13 +191,14 @@ class ControllerBank:
         """Start each mode's active-set solve from its last active set (a cache: the same optimum)."""
         self._fast_stack: dict[tuple, tuple] = {}
         self._pp_cache: dict[tuple, np.ndarray] = {}
-        self._zeros_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        """The stacks of designs for estimated sigmas (``_solve_compiled``), by grid speed, friction and
+        the rounded sigmas of the rows that are not the modes' own."""
         self._raw_cache: dict[tuple, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         """The (sigma, P, weights) stacks of ``_solve_compiled`` by the estimated sigmas as given
         (before clipping and rounding), so that a sample with the sigmas of one before it pays a
         dict lookup."""
-        """The stacks of designs for estimated sigmas (``_solve_compiled``), by grid speed, friction and
-        the rounded sigmas of the rows that are not the modes' own."""
+        self._zeros_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        """Read-only zeros per number of modes (``_zeros``)."""
         self._qw_cache: dict[tuple, np.ndarray] = {}
         self._lost_sigma = float(self.config.mpc.stuck_steer_sigma)
         self.shared: QPShared = self.controllers[next(iter(self.controllers))].problem.shared

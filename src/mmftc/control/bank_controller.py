@@ -236,8 +236,9 @@ class BankController(StatefulController):
         self.bank = ControllerBank(vehicle, Ts, config if config is not None else bank_config(**bank_params), modes)
         self._lim = (np.asarray(vehicle.limits.u_max, dtype=float), np.asarray(vehicle.limits.rate_max[:2]) * Ts)
         self._steer_lim = tuple((float(self._lim[0][i]), float(self._lim[1][i])) for i in (0, 1))
-        self._umax_list = self._lim[0].tolist()
         """Per steer (front, rear): its angle limit and its rate limit per sample, as floats."""
+        self._umax_list = self._lim[0].tolist()
+        """The actuators' magnitude limits as floats (``deliverable``)."""
         self._x_scale = np.asarray(self.bank.scaling.x_scale, dtype=float)
         self._s_rear = float(self.bank.S[3, 1])
         mpc = self.bank.config.mpc

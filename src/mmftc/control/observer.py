@@ -208,10 +208,9 @@ def update_one(x, xi, Phi, Bxi, g, u_d, S, su, sx, reg, weight, u_max, dhat, gai
     eqs. 19-21 and the filter), into ``Ms`` (8, 6) and ``rs`` (8), the scaled equation, ``raw`` and
     ``new`` (6), the raw and the filtered offsets: the normal equations ``(reg I + weight Ms'Ms)
     Delta = weight Ms' rs`` solved by their Cholesky factor (the numpy path's LU solve, to
-    round-off).  False, with nothing solved, where the normal matrix is not positive definite
-    (not with reg > 0 and finite data): the numpy path then decides.  NaN in the data gives NaN
-    offsets, as numpy's solve does.  (The loops run to the arrays' sizes, not to constants: numba
-    would unroll them all, which costs more to compile than it saves on a 6 x 6 system.)"""
+    round-off).  ``L`` (6, 6) and ``h`` (6) are scratch.  False, with nothing solved, where the
+    normal matrix is not positive definite (with reg > 0: a NaN or an infinity in the data): the
+    numpy path then decides (NaN offsets, the step holds its command)."""
     ny, nu = Ms.shape[0], Ms.shape[1]
     for i in range(ny):
         p = 0.0
