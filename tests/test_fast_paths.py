@@ -188,3 +188,37 @@ def test_the_compiled_observer_update_is_the_numpy_one():
     for cfg in (dict(horizon=3), dict(structure="decoupled")):        # the numpy path, not the kernel
         other = dataclasses.replace(fast.config, **cfg)
         assert not StuckFaultObserver(fast.scaling, fast.u_max, other, fast.S).compiled
+
+
+def test_the_compiled_observer_update_is_the_numpy_one_without_a_rear_steer():
+    """The same on the front-steer-only layout (the rear steer's column of S zero, its offset held
+    at zero by the Tikhonov term), on Test 2's manoeuvre and faults to 16 s."""
+    import tomllib
+
+    from mmftc.control.observer import StuckFaultObserver
+    from mmftc.control.registry import make_controller
+    from mmftc.sim.loop import simulate
+    from mmftc.sim.scenario import parse_scenario, shipped_dir
+    d = tomllib.loads((shipped_dir() / "test2.toml").read_text())
+    d["vehicle"] = {**d.get("vehicle", {}), "layout": "front-steer-only"}
+    d["steps"] = 320                        # to 16 s: the three faults (from 6.75, 12.25 and 15 s)
+    sc = parse_scenario(d)
+    ctrl = make_controller("mmftcs", sc.design_vehicle, sc.Ts)
+    fast = ctrl.bank.observer
+    assert fast.compiled and fast.S[3, 1] == 0.0
+    slow = StuckFaultObserver(fast.scaling, fast.u_max, fast.config, fast.S, compiled=False)
+    seen = []
+    update = fast.update
+
+    def both(state, x):
+        a, b = update(state, x), slow.update(state, x)
+        if state.pending is not None:
+            np.testing.assert_allclose(a.delta_raw, b.delta_raw, rtol=1e-9, atol=1e-12)
+            np.testing.assert_allclose(a.delta_hat, b.delta_hat, rtol=1e-9, atol=1e-12)
+            assert a.delta_raw[1] == 0.0 or abs(a.delta_raw[1]) < 1e-12
+            seen.append(1)
+        return a
+
+    fast.update = both
+    simulate(sc, ctrl)
+    assert len(seen) >= 300
