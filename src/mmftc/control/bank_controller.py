@@ -391,14 +391,12 @@ class BankController(StatefulController):
         self._state = new_state
         return Command(u=u, status=status, info=info)
 
-    def _supervise(self, ctx, obs: Observation, rec, dhat, u, info: dict, belief=False) -> np.ndarray:
+    def _supervise(self, ctx, obs: Observation, rec, dhat, u, info: dict, belief) -> np.ndarray:
         """The supervisor's command for ``u`` (``supervisor.supervise``), its decision in ``info``:
         supervisor_active (1 where the command was replaced), supervisor_theta (the share of the
         controller's own command in what went out), supervisor_fallback, supervisor_excess (the
-        prediction's relative excess over the envelope, <= 0 inside).  ``belief``: the
-        ``believed_delivery`` of this sample where the step has it (False: made here)."""
-        if belief is False:        # not given: this controller's (the step passes the one it has)
-            belief = self.believed_delivery(obs, rec, dhat)
+        prediction's relative excess over the envelope, <= 0 inside).  ``belief``: this sample's
+        ``believed_delivery``."""
         sig, dl = (np.ones(6), np.zeros(6)) if belief is None else (np.asarray(belief[0], dtype=float),
                                                                      np.asarray(belief[1], dtype=float))
         m = ctx.model
@@ -498,7 +496,8 @@ class BankController(StatefulController):
         dhat = ost.delta_hat if ost is not None else np.zeros(6)
         state, rec = self.recognise(state, obs, ost)
         dst = state.disturbance
-        belief = self.believed_delivery(obs, rec, dhat) if dst is not None or self._D else None
+        needs_belief = dst is not None or self._D or self.supervisor.enabled
+        belief = self.believed_delivery(obs, rec, dhat) if needs_belief else None
         if dst is not None:
             dst = self.bank.disturbance.update(dst, obs.x, self.healthy_belief(obs, rec), belief)
         sent = in_flight = None
@@ -511,8 +510,7 @@ class BankController(StatefulController):
         results = self.bank.solve(ctx, modes, dhat, self.magnitudes(obs, rec, modes))
         u, status, info = self.combine(obs, results, rec)
         if self.supervisor.enabled:
-            u = self._supervise(ctx, obs, rec, dhat, u, info,
-                                belief if dst is not None or self._D else self.believed_delivery(obs, rec, dhat))
+            u = self._supervise(ctx, obs, rec, dhat, u, info, belief)
         est = getattr(rec, "estimate", None)
         if est is not None:
             info.update(estimate_info(est))

@@ -210,7 +210,11 @@ def update_one(x, xi, Phi, Bxi, g, u_d, S, su, sx, reg, weight, u_max, dhat, gai
     Delta = weight Ms' rs`` solved by their Cholesky factor (the numpy path's LU solve, to
     round-off).  ``L`` (6, 6) and ``h`` (6) are scratch.  False, with nothing solved, where the
     normal matrix is not positive definite (with reg > 0: a NaN or an infinity in the data): the
-    numpy path then decides (NaN offsets, the step holds its command)."""
+    numpy path then decides (NaN offsets, the step holds its command).  The factor and its two
+    triangular solves are written here again rather than taken from ``chol6`` (``chol6``, ``fwd6``,
+    ``bwd6``, the Riccati recursion's): with those, whose fixed bounds numba unrolls, this kernel
+    compiled in 0.81 s against 0.44–0.65 s (three fresh processes each), and the first run's compile
+    is what the cold start's 15 s is spent on."""
     ny, nu = Ms.shape[0], Ms.shape[1]
     for i in range(ny):
         p = 0.0
