@@ -132,7 +132,7 @@ def test_recursion_holds_the_dare_solution_and_gives_the_lqr_law(free_vehicle, m
         ws.unconstrained(sample, shared, QPModes(sigma[None, :].copy(), np.zeros((1, 6)), P[None],
                                                  np.diag(Qy)[None, :].copy()))
         assert ws.FEAS[0]
-        for j in range(2):              # P_0 and P_1 (the recursion keeps its last two stages)
+        for j in range(horizon + 1):
             np.testing.assert_allclose(V.T @ ws.Pst[0, j] @ V, Pr, rtol=1e-9, atol=1e-9 * np.abs(Pr).max())
         np.testing.assert_allclose(ws.ZU[0, 0], -(K @ (xi / sx)), rtol=0, atol=1e-9)
 
@@ -331,39 +331,36 @@ def test_an_active_set_that_does_not_finish_hands_the_mode_to_daqp(monkeypatch):
 
 
 @pytest.mark.parametrize("rear", [True, False])
-def test_the_control_models_zeros_are_the_ones_the_recursion_skips(rear):
-    """``riccati.structured``: every linearisation the bank makes (states up to the tyre limit,
-    both frictions, both layouts, disturbance and preview) has Phi and B_xi zero where the
-    products skip; a single nonzero there is seen."""
+def test_the_control_models_input_map_has_the_zeros_the_recursion_skips(rear):
+    """The recursion's products skip B_xi's structural zeros (a wheel's slip ratio moved by its own
+    torque only): every linearisation the bank makes (states up to the tyre limit, both
+    frictions, both layouts, disturbance and preview) has them, so every mode is factorised."""
     veh = VEH if rear else vehicle_preset(layout="front-steer-only")
-    bank = ControllerBank(veh, 0.05, BankConfig(mpc=MPCConfig(horizon=3), compiled=True))
+    mpc = MPCConfig(horizon=3)
+    cond = ControllerBank(veh, 0.05, BankConfig(mpc=mpc, compiled=True, qp_method="condensed"))
+    ric = ControllerBank(veh, 0.05, BankConfig(mpc=mpc, compiled=True, qp_method="riccati"))
     rng = np.random.default_rng(7)
-    for trial in range(40):
+    for trial in range(20):
         o = _binding_obs(rng) if trial % 2 else _small_obs(rng)
         dist = (rng.normal(0, 1e-3, 8), rng.normal(0, 1e-3, 8)) if trial % 3 == 0 else None
-        m = bank.prepare(o, _preview(o, 3, rng), dist).model
-        assert riccati.structured(m.Phi, m.B_xi)
-    m = bank.prepare(_small_obs(rng)).model
-    for i, k in [(1, 0), (2, 1), (5, 4), (6, 0)]:
-        Phi = m.Phi.copy()
-        Phi[i, k] = 1e-12
-        assert not riccati.structured(Phi, m.B_xi)
-    B = m.B_xi.copy()
-    B[4, 3] = 1e-12
-    assert not riccati.structured(m.Phi, B)
+        ctx = cond.prepare(o, _preview(o, 3, rng), dist)
+        B = ctx.model.B_xi
+        assert all(B[i, a] == 0.0 for i in range(4, 8) for a in range(6) if a != i - 2)
+        ric.solve(ctx, range(1, 9), np.zeros(6))
+        assert (ric._ric_ws[8].LEAD >= 0).all()
 
 
 def test_a_model_off_the_pattern_goes_whole_to_the_condensed_qp():
-    """A step model with a nonzero where the recursion's products skip (not the control model's;
-    a user's, say): no mode is factorised, and the bank gives the condensed QP's commands."""
+    """A step model whose B_xi is nonzero where the recursion's products skip (not the control
+    model's; a user's, say): no mode is factorised, and the bank gives the condensed QP's commands."""
     cond, ric = _banks(4)
     rng = np.random.default_rng(11)
     for active in (False, True):
         o = _binding_obs(rng) if active else _small_obs(rng)
         ctx = cond.prepare(o)
-        Phi = ctx.model.Phi.copy()
-        Phi[5, 4] = 1e-3                       # wheel fl's slip ratio moved by wheel fr's
-        ctx = replace(ctx, model=replace(ctx.model, Phi=Phi))
+        B = ctx.model.B_xi.copy()
+        B[5, 2] = 1e-3 * B[4, 2]               # wheel fr's slip ratio moved by wheel fl's torque
+        ctx = replace(ctx, model=replace(ctx.model, B_xi=B))
         dh = rng.normal(0, [0.005, 0.003, 100, 100, 100, 100])
         a, b = cond.solve(ctx, range(1, 9), dh), ric.solve(ctx, range(1, 9), dh)
         assert (ric._ric_ws[8].LEAD == -1).all() and ric.binding.all()

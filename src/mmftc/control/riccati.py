@@ -37,11 +37,16 @@ and forward from ``z_0`` (the measured state): ``u_j = -L_j^-T (Y_j z_j + l_j)``
 ``z_{j+1} = A z_j + B u_j + b``.  The matrix part depends on the mode's sigma and terminal
 weight only (not on the state, the reference or the offsets), so modes with the same sigma and
 P (the stuck-fault modes share the normal mode's) share one factorisation; each mode then pays
-only for its own linear terms, which run stage by stage inside the recursion of the mode whose
-factorisation they use (the cost-to-go of the stage before is at hand, not read back from a
-stored one: only the last two stages' are kept).  The products skip the step model's
-structural zeros (``structured``): about 1,400 multiply-adds per stage for the matrices (2,100
-dense) and 360 for a mode's vectors (480): O(rho), where the condensed path is O(rho^3).
+only for its own linear terms.  About 1,900 multiply-adds per stage for the matrices and 500
+for a mode's vectors: O(rho), where the condensed path is O(rho^3).
+
+The products with B skip its structural zeros: a wheel's slip ratio is moved by its own torque
+only (``vehicle/model.py``, eq. 5), so rows 4..7 of B_xi hold one entry each, and a sum over
+B's rows runs over rows 0..3 and, for a torque a, row a + 2, in the dense loop's order.  A
+skipped term is an exact zero times a finite number: every sum is the dense one bit for bit
+(docs/performance.md).  The kernel checks the zeros on each sample; a step model without them
+(not the control model's) factorises no mode, and the bank solves every mode's condensed QP.
+The command bounds are the same at every step after the first and are made once per mode.
 
 The optimum is the unconstrained QP's (the same problem, to round-off); it is checked against
 every constraint (command and delivered limits, the steer rate at the first step and between
@@ -121,83 +126,6 @@ def _same_design(SIG, PP, a, b):
     return True
 
 
-# The step model's structural zeros (``vehicle/model.py``: nothing depends on beta; only beta on
-# gamma; a wheel's slip ratio only on itself and its own torque), which the recursion's products
-# skip: A's column k is nonzero in rows 0 .. _col_end(k) - 1 of the body and, for a wheel's k >= 4,
-# in row k; row i < 4 in columns _row_start(i) ..; B's column a in rows 0..3 and, for a torque
-# (a >= 2), in row a + 2.  ``structured`` checks them on each sample.
-
-
-@njit(cache=True, inline="always")
-def _col_end(k):
-    return 1 if k == 0 else (2 if k == 1 else 4)
-
-
-@njit(cache=True, inline="always")
-def _row_start(i):
-    return 0 if i == 0 else (1 if i == 1 else 2)
-
-
-@njit(cache=True, inline="always")
-def _dot_col(X, i, A, k, s):
-    """s + sum_l X[i, l] A[l, k] over A's column pattern, in l's order."""
-    s += X[i, 0] * A[0, k]
-    if k >= 1:
-        s += X[i, 1] * A[1, k]
-    if k >= 2:
-        s += X[i, 2] * A[2, k]
-        s += X[i, 3] * A[3, k]
-    if k >= 4:
-        s += X[i, k] * A[k, k]
-    return s
-
-
-@njit(cache=True, inline="always")
-def _col_dot(A, i, X, k, s):
-    """s + sum_l A[l, i] X[l, k] over A's column pattern, in l's order."""
-    s += A[0, i] * X[0, k]
-    if i >= 1:
-        s += A[1, i] * X[1, k]
-    if i >= 2:
-        s += A[2, i] * X[2, k]
-        s += A[3, i] * X[3, k]
-    if i >= 4:
-        s += A[i, i] * X[i, k]
-    return s
-
-
-@njit(cache=True, inline="always")
-def _col_dot_sum(A, k, x, y):
-    """sum_l A[l, k] (x[l] + y[l]) over A's column pattern, from 0.0, in l's order."""
-    s = 0.0
-    s += A[0, k] * (x[0] + y[0])
-    if k >= 1:
-        s += A[1, k] * (x[1] + y[1])
-    if k >= 2:
-        s += A[2, k] * (x[2] + y[2])
-        s += A[3, k] * (x[3] + y[3])
-    if k >= 4:
-        s += A[k, k] * (x[k] + y[k])
-    return s
-
-
-@njit(cache=True)
-def structured(Phi, Bxi):
-    """Whether Phi (8, 8) and B_xi (8, 6) are zero wherever the recursion's products skip (the
-    patterns above).  The control model makes them so; a sample where they are not is handed
-    whole to the condensed QP (``unconstrained_all`` marks every mode unfactorised)."""
-    for i in range(8):
-        for k in range(8):
-            nz = (i < _col_end(k)) or (i == k and k >= 4)
-            if not nz and Phi[i, k] != 0.0:
-                return False
-        for a in range(6):
-            nz = i < 4 or (a >= 2 and i == a + 2)
-            if not nz and Bxi[i, a] != 0.0:
-                return False
-    return True
-
-
 @njit(cache=True)
 def unconstrained_all(sample, shared, modes, fac, opt):
     """Every mode's unconstrained optimum by the Riccati recursion (module docstring), and
@@ -211,19 +139,15 @@ def unconstrained_all(sample, shared, modes, fac, opt):
     share a factorisation).
     Out, kept for ``activeset.active_set``: ``fac`` a :class:`RiccatiFactors` (A, AqA (8, 8); Bm,
     Gm (M, 8, 6); bv (M, 8); Cv (M, rho, 8) the c_j; sd (M, 8); LEAD (M) the mode whose
-    factorisation a mode uses, -1 where there is none; Lst (M, rho, 6, 6), Yst (M, rho, 6, 8) the
-    factors, filled for leaders; Pst (M, 2, 8, 8) the cost-to-go P_0 and P_1, for leaders) and
-    ``opt`` a :class:`RiccatiOptimum` (ZU (M, rho, 6) the scaled inputs, ZX (M, rho + 1, 8) the
-    scaled states z_j, YO (M, rho, 8) the scaled outputs y_{j+1};
+    factorisation a mode uses, -1 where there is none; Lst (M, rho, 6, 6), Yst (M, rho, 6, 8),
+    Pst (M, rho + 1, 8, 8) the factors, filled for leaders) and ``opt`` a
+    :class:`RiccatiOptimum` (ZU (M, rho, 6) the scaled inputs, ZX (M, rho + 1, 8) the scaled
+    states z_j, YO (M, rho, 8) the scaled outputs y_{j+1};
     BLOu, BHIu (M, rho, 6) the scaled command bounds, RATE (M, 2) the scaled steer-rate bound
     between steps; LO, HI (M, 6) the first step's command bounds (SI); FEAS (M); BODY (M) whether
     the predicted beta or gamma leaves its soft limit (``lims8[:2]``; with soft limits only), the
     envelope's rows the active set does not hold, so that ``ControllerBank`` hands such a mode to
     the condensed QP; U0 (M, 6) the first step's command, SI, within [LO, HI]).
-
-    Every sum runs in the dense loop's order and skips only terms that are an exact zero times a
-    finite number, so the results are the dense recursion's bit for bit (docs/performance.md).  A
-    step model off the pattern (``structured`` False) factorises no mode: LEAD -1, FEAS False.
     """
     Phi, Bxi, g, xi0, REF, xi_ref, steer_now, umax, lims8 = sample
     lims = lims8[2:]
@@ -233,7 +157,11 @@ def unconstrained_all(sample, shared, modes, fac, opt):
     ZU, ZX, YO, BLOu, BHIu, RATE, LO, HI, FEAS, BODY, U0 = opt
     rho = REF.shape[0]
     n_modes = SIG.shape[0]
-    if not structured(Phi, Bxi):              # not the control model's pattern: no mode factorised
+    off = False                               # B_xi nonzero where the products skip
+    for i in range(4, Bxi.shape[0]):
+        for a in range(Bxi.shape[1]):
+            off |= Bxi[i, a] != 0.0 and a != i - 2
+    if off:                                   # not the control model's pattern: no mode factorised
         for mo in range(n_modes):
             LEAD[mo] = -1
             FEAS[mo] = False
@@ -252,15 +180,14 @@ def unconstrained_all(sample, shared, modes, fac, opt):
     L = np.empty((6, 6))
     Sh = np.empty((6, 8))
     v = np.empty(8)
-    p = np.empty((n_modes, 8))
+    p = np.empty(8)
     qc = np.empty(8)
     h = np.empty(6)
     z = np.empty(8)
     zn = np.empty(8)
     t = np.empty(6)
-    lv = np.empty((n_modes, rho, 6))
+    lv = np.empty((rho, 6))
     d = np.empty(6)
-    ok = np.empty(n_modes, dtype=np.bool_)
     for mo in range(n_modes):
         for a in range(6):
             d[a] = SIG[mo, a] * su[a]
@@ -279,151 +206,136 @@ def unconstrained_all(sample, shared, modes, fac, opt):
         for j in range(rho):
             for i in range(8):
                 Cv[mo, j, i] = bv[mo, i] + sd[mo, i] - REF[j, i] / sx[i]
-        lead = mo                             # the first mode of the same (sigma, P)
+
+        # the matrix recursion, once per distinct (sigma, P)
+        lead = mo
         for m2 in range(mo):
             if LEAD[m2] == m2 and _same_design(SIG, PP, mo, m2):
                 lead = m2
                 break
         LEAD[mo] = lead
-        ok[mo] = True
-        for i in range(8):                    # the linear terms' start, p_rho = -P r
-            s = 0.0
-            for k in range(8):
-                s -= PP[mo, i, k] * xi_ref[k] / sx[k]
-            p[mo, i] = s
-
-    # the matrix recursion, once per leader, and with it, stage by stage, the linear terms of
-    # every mode that shares its factorisation (P_{j+1} two buffers: Pst[:, (j + 1) % 2])
-    for mo in range(n_modes):
-        if LEAD[mo] != mo:
-            continue
-        for i in range(8):
-            for k in range(8):
-                s = 0.0
-                for ll in range(_col_end(i)):
-                    s += A[ll, i] * QW[mo, ll] * A[ll, k]
-                if i >= 4:
-                    s += A[i, i] * QW[mo, i] * A[i, k]
-                AqA[i, k] = s
-        for a in range(6):
-            for b in range(6):
-                s = 0.0
-                for i in range(8):
-                    s += Gm[mo, i, a] * QW[mo, i] * Gm[mo, i, b]
-                GqG[a, b] = s
-            GqG[a, a] += Fd[a]
-            for k in range(8):
-                s = 0.0
-                for i in range(8):
-                    s += Gm[mo, i, a] * QW[mo, i] * A[i, k]
-                GqA[a, k] = s
-        for i in range(8):
-            for k in range(8):
-                Pst[mo, rho % 2, i, k] = PP[mo, i, k]
-        for j in range(rho - 1, -1, -1):
-            Pn = Pst[mo, (j + 1) % 2]
-            Pj = Pst[mo, j % 2]
+        ok = True
+        if lead == mo:
             for i in range(8):
                 for k in range(8):
-                    PA[i, k] = _dot_col(Pn, i, A, k, 0.0)
-                for a in range(6):
                     s = 0.0
-                    for ll in range(4):
-                        s += Pn[i, ll] * Bm[mo, ll, a]
-                    if a >= 2:
-                        s += Pn[i, a + 2] * Bm[mo, a + 2, a]
-                    PB[i, a] = s
-            for a in range(6):
-                for b in range(a, 6):
-                    s = GqG[a, b]
-                    for i in range(4):
-                        s += Bm[mo, i, a] * PB[i, b]
-                    if a >= 2:
-                        s += Bm[mo, a + 2, a] * PB[a + 2, b]
-                    Rb[a, b] = s
-                    Rb[b, a] = s
-                for k in range(8):
-                    s = GqA[a, k]
-                    for i in range(4):
-                        s += Bm[mo, i, a] * PA[i, k]
-                    if a >= 2:
-                        s += Bm[mo, a + 2, a] * PA[a + 2, k]
-                    Sh[a, k] = s
-            if not chol6(Rb, L):
-                ok[mo] = False
-                break
+                    for ll in range(8):
+                        s += A[ll, i] * QW[mo, ll] * A[ll, k]
+                    AqA[i, k] = s
             for a in range(6):
                 for b in range(6):
-                    Lst[mo, j, a, b] = L[a, b]
-            for k in range(8):             # Y = L^-1 Sh, column by column
-                for a in range(6):
-                    s = Sh[a, k]
-                    for b in range(a):
-                        s -= L[a, b] * Yst[mo, j, b, k]
-                    Yst[mo, j, a, k] = s / L[a, a]
+                    s = 0.0
+                    for i in range(8):
+                        s += Gm[mo, i, a] * QW[mo, i] * Gm[mo, i, b]
+                    GqG[a, b] = s
+                GqG[a, a] += Fd[a]
+                for k in range(8):
+                    s = 0.0
+                    for i in range(8):
+                        s += Gm[mo, i, a] * QW[mo, i] * A[i, k]
+                    GqA[a, k] = s
             for i in range(8):
-                for k in range(i, 8):
-                    s = _col_dot(A, i, PA, k, AqA[i, k])
-                    for a in range(6):
-                        s -= Yst[mo, j, a, i] * Yst[mo, j, a, k]
-                    Pj[i, k] = s
-                    Pj[k, i] = s
-            for f in range(mo, n_modes):     # the linear terms of the modes it leads
-                if LEAD[f] != mo:
-                    continue
+                for k in range(8):
+                    Pst[mo, rho, i, k] = PP[mo, i, k]
+            for j in range(rho - 1, -1, -1):
                 for i in range(8):
-                    s = p[f, i]
                     for k in range(8):
-                        s += Pn[i, k] * bv[f, k]
+                        s = 0.0
+                        for ll in range(8):
+                            s += Pst[mo, j + 1, i, ll] * A[ll, k]
+                        PA[i, k] = s
+                    for a in range(6):
+                        s = 0.0
+                        for ll in range(4):
+                            s += Pst[mo, j + 1, i, ll] * Bm[mo, ll, a]
+                        if a >= 2:
+                            s += Pst[mo, j + 1, i, a + 2] * Bm[mo, a + 2, a]
+                        PB[i, a] = s
+                for a in range(6):
+                    for b in range(a, 6):
+                        s = GqG[a, b]
+                        for i in range(4):
+                            s += Bm[mo, i, a] * PB[i, b]
+                        if a >= 2:
+                            s += Bm[mo, a + 2, a] * PB[a + 2, b]
+                        Rb[a, b] = s
+                        Rb[b, a] = s
+                    for k in range(8):
+                        s = GqA[a, k]
+                        for i in range(4):
+                            s += Bm[mo, i, a] * PA[i, k]
+                        if a >= 2:
+                            s += Bm[mo, a + 2, a] * PA[a + 2, k]
+                        Sh[a, k] = s
+                if not chol6(Rb, L):
+                    ok = False
+                    break
+                for a in range(6):
+                    for b in range(6):
+                        Lst[mo, j, a, b] = L[a, b]
+                for k in range(8):             # Y = L^-1 Sh, column by column
+                    for a in range(6):
+                        s = Sh[a, k]
+                        for b in range(a):
+                            s -= L[a, b] * Yst[mo, j, b, k]
+                        Yst[mo, j, a, k] = s / L[a, a]
+                for i in range(8):
+                    for k in range(i, 8):
+                        s = AqA[i, k]
+                        for ll in range(8):
+                            s += A[ll, i] * PA[ll, k]
+                        for a in range(6):
+                            s -= Yst[mo, j, a, i] * Yst[mo, j, a, k]
+                        Pst[mo, j, i, k] = s
+                        Pst[mo, j, k, i] = s
+
+        # the linear terms of this mode, backward, then the forward pass
+        if ok:
+            for i in range(8):
+                s = 0.0
+                for k in range(8):
+                    s -= PP[mo, i, k] * xi_ref[k] / sx[k]
+                p[i] = s
+            for j in range(rho - 1, -1, -1):
+                for i in range(8):
+                    s = p[i]
+                    for k in range(8):
+                        s += Pst[lead, j + 1, i, k] * bv[mo, k]
                     v[i] = s
-                    qc[i] = QW[f, i] * Cv[f, j, i]
+                    qc[i] = QW[mo, i] * Cv[mo, j, i]
                 for a in range(6):
                     s = 0.0
-                    for i in range(4):
-                        s += Gm[f, i, a] * qc[i] + Bm[f, i, a] * v[i]
-                    if a >= 2:
-                        s += Gm[f, a + 2, a] * qc[a + 2] + Bm[f, a + 2, a] * v[a + 2]
+                    for i in range(8):
+                        s += Gm[mo, i, a] * qc[i] + Bm[mo, i, a] * v[i]
                     h[a] = s
-                fwd6(L, h)
+                fwd6(Lst[lead, j], h)
                 for a in range(6):
-                    lv[f, j, a] = h[a]
+                    lv[j, a] = h[a]
                 for k in range(8):
-                    s = _col_dot_sum(A, k, qc, v)
+                    s = 0.0
+                    for i in range(8):
+                        s += A[i, k] * (qc[i] + v[i])
                     for a in range(6):
-                        s -= Yst[mo, j, a, k] * h[a]
-                    p[f, k] = s
-        if not ok[mo]:
-            for f in range(mo, n_modes):
-                if LEAD[f] == mo:
-                    ok[f] = False
-
-    for mo in range(n_modes):
-        lead = LEAD[mo]
-        # the forward pass
-        if ok[mo]:
+                        s -= Yst[lead, j, a, k] * h[a]
+                    p[k] = s
             for i in range(8):
                 z[i] = xi0[i] / sx[i]
                 ZX[mo, 0, i] = z[i]
             for j in range(rho):
                 for a in range(6):
-                    s = lv[mo, j, a]
+                    s = lv[j, a]
                     for k in range(8):
                         s += Yst[lead, j, a, k] * z[k]
                     t[a] = s
                 bwd6(Lst[lead, j], t)
                 for a in range(6):
                     ZU[mo, j, a] = -t[a]
-                for i in range(4):
+                for i in range(8):
                     s = bv[mo, i]
-                    for k in range(_row_start(i), 8):
+                    for k in range(8):
                         s += A[i, k] * z[k]
                     for a in range(6):
                         s += Bm[mo, i, a] * ZU[mo, j, a]
-                    zn[i] = s
-                for i in range(4, 8):
-                    s = bv[mo, i]
-                    s += A[i, i] * z[i]
-                    s += Bm[mo, i, i - 2] * ZU[mo, j, i - 2]
                     zn[i] = s
                 for i in range(8):
                     z[i] = zn[i]
@@ -456,7 +368,7 @@ def unconstrained_all(sample, shared, modes, fac, opt):
                 BHIu[mo, j, a] = hu
         for a in range(2):
             RATE[mo, a] = step[a] / SIG[mo, a]
-        feas = ok[mo]
+        feas = ok
         if feas:
             for j in range(rho):
                 for a in range(6):
@@ -473,7 +385,7 @@ def unconstrained_all(sample, shared, modes, fac, opt):
                         if y > lims[i] or y < -lims[i]:
                             feas = False
         FEAS[mo] = feas
-        if not ok[mo]:
+        if not ok:
             LEAD[mo] = -1                     # no factorisation: the condensed QP decides
         leaves = False
         if soft:
@@ -506,7 +418,7 @@ class RiccatiWorkspace:
         self.LEAD = np.zeros(M, dtype=np.int64)
         self.Lst = np.zeros((M, rho, 6, 6))
         self.Yst = np.zeros((M, rho, 6, 8))
-        self.Pst = np.zeros((M, 2, 8, 8))
+        self.Pst = np.zeros((M, rho + 1, 8, 8))
         self.ZU = np.zeros((M, rho, 6))
         self.ZX = np.zeros((M, rho + 1, 8))
         self.YO = np.zeros((M, rho, 8))
