@@ -37,7 +37,7 @@ and forward from ``z_0`` (the measured state): ``u_j = -L_j^-T (Y_j z_j + l_j)``
 ``z_{j+1} = A z_j + B u_j + b``.  The matrix part depends on the mode's sigma and terminal
 weight only (not on the state, the reference or the offsets), so modes with the same sigma and
 P (the stuck-fault modes share the normal mode's) share one factorisation; each mode then pays
-only for its own linear terms.  About 1,900 multiply-adds per stage for the matrices and 500
+only for its own linear terms.  About 1,700 multiply-adds per stage for the matrices and 500
 for a mode's vectors: O(rho), where the condensed path is O(rho^3).
 
 The products with B skip its structural zeros: a wheel's slip ratio is moved by its own torque
