@@ -336,14 +336,12 @@ def test_the_control_models_input_map_has_the_zeros_the_recursion_skips(rear):
     torque only): every linearisation the bank makes (states up to the tyre limit, both
     frictions, both layouts, disturbance and preview) has them, so every mode is factorised."""
     veh = VEH if rear else vehicle_preset(layout="front-steer-only")
-    mpc = MPCConfig(horizon=3)
-    cond = ControllerBank(veh, 0.05, BankConfig(mpc=mpc, compiled=True, qp_method="condensed"))
-    ric = ControllerBank(veh, 0.05, BankConfig(mpc=mpc, compiled=True, qp_method="riccati"))
+    ric = ControllerBank(veh, 0.05, BankConfig(mpc=MPCConfig(horizon=3), compiled=True, qp_method="riccati"))
     rng = np.random.default_rng(7)
     for trial in range(20):
         o = _binding_obs(rng) if trial % 2 else _small_obs(rng)
         dist = (rng.normal(0, 1e-3, 8), rng.normal(0, 1e-3, 8)) if trial % 3 == 0 else None
-        ctx = cond.prepare(o, _preview(o, 3, rng), dist)
+        ctx = ric.prepare(o, _preview(o, 3, rng), dist)
         B = ctx.model.B_xi
         assert all(B[i, a] == 0.0 for i in range(4, 8) for a in range(6) if a != i - 2)
         ric.solve(ctx, range(1, 9), np.zeros(6))

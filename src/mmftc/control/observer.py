@@ -214,7 +214,9 @@ def update_one(x, xi, Phi, Bxi, g, u_d, S, su, sx, reg, weight, u_max, dhat, gai
     triangular solves are written here again rather than taken from ``chol6`` (``chol6``, ``fwd6``,
     ``bwd6``, the Riccati recursion's): with those, whose fixed bounds numba unrolls, this kernel
     compiled in 0.81 s against 0.44–0.65 s (three fresh processes each), and the first run's compile
-    is what the cold start's 15 s is spent on."""
+    is what the cold start's 15 s is spent on.  Nor from ``fastqp._cholesky_solve``: it takes a
+    normal matrix built beforehand (here each entry is summed where the factor needs it) and goes on
+    through a NaN pivot, where this one must stop."""
     ny, nu = Ms.shape[0], Ms.shape[1]
     for i in range(ny):
         p = 0.0
