@@ -254,3 +254,43 @@ def test_the_causal_fault_oracle_is_told_one_sample_late():
     # told at k_on + 1: it designs for the fault from then on, as the fault-oracle does
     assert np.abs(u["fault-oracle-causal"][k_on + 1, 2:] - u["mpc"][k_on + 1, 2:]).max() > 10.0
     assert mmftc.make_controller("fault-oracle-causal", sc.vehicle, sc.Ts).delay == 1
+
+
+def test_the_fault_oracles_compensation_share_is_that_share_of_the_way_from_the_nominal_command():
+    """``compensation_share`` s: every command the oracle sends is u_n + s (u - u_n), u the design
+    for the fault it is told and u_n the normal design's on the same sample; without a fault the
+    two are the same QP, so the run is the full oracle's to the bit; out of [0, 1] it is refused."""
+    import mmftc
+    from mmftc.sim.scenario import parse_scenario, read_toml, shipped_dir
+
+    d = read_toml(shipped_dir() / "step-steer-20.toml")
+    d["duration"] = 1.5
+    d.pop("steps", None)
+    free = parse_scenario(d)
+    d["faults"] = [{"actuators": ["delta_f"], "kind": "loss_of_effectiveness", "sigma": 0.3, "start": 0.7}]
+    sc = parse_scenario(d)
+    cols = [f"u_{a}" for a in ("delta_f", "delta_r", "T_fl", "T_fr", "T_rl", "T_rr")]
+
+    full = mmftc.simulate(free, mmftc.make_controller("fault-oracle-causal", free.vehicle, free.Ts))
+    half = mmftc.simulate(free, mmftc.make_controller("fault-oracle-causal", free.vehicle, free.Ts,
+                                                      compensation_share=0.5))
+    np.testing.assert_array_equal(half.matrix(cols), full.matrix(cols))
+
+    c = mmftc.make_controller("fault-oracle-causal", sc.vehicle, sc.Ts, compensation_share=0.25)
+    seen = []
+    nominal, combine = c._nominal, c.combine
+    c._nominal = lambda ctx, dhat: seen.append(("n", np.array(nominal(ctx, dhat)))) or seen[-1][1]
+    c.combine = lambda obs, res, rec: (lambda out: seen.append(("u", np.array(out[0]))) or out)(combine(obs, res, rec))
+    tr = mmftc.simulate(sc, c)
+    sent = tr.matrix(cols)
+    us = [v for k, v in seen if k == "u"]
+    ns = [v for k, v in seen if k == "n"]
+    assert len(us) == len(ns) == len(sent)
+    expect = np.array([n + 0.25 * (u - n) for u, n in zip(us, ns)])
+    np.testing.assert_allclose(sent, expect, rtol=0, atol=1e-12)
+    k_on = int(np.flatnonzero(tr["t"] >= 0.7 - 1e-9)[0])
+    gap = np.abs(np.array(us) - np.array(ns))[k_on + 2:, 0]
+    assert gap.max() > 0.005                            # the fault's steer compensation (rad) is there
+    for bad in (-0.1, 1.5, True, "x"):
+        with pytest.raises(ValueError, match="compensation_share"):
+            mmftc.make_controller("fault-oracle", sc.vehicle, sc.Ts, compensation_share=bad)

@@ -209,6 +209,19 @@ class BankControllerState:
     model of this sample's residuals was linearised at (``trust``); None before the first."""
 
 
+COMPENSATION_SHARE = Param("compensation_share", 1.0, "share of the fault compensation that goes out: "
+                           "u_nominal + s (u - u_nominal) (1: all of it; 0: the normal design's command)",
+                           float, 0.0, 1.0)
+"""The parameter of the controllers that take :attr:`BankController.compensation_share`."""
+
+
+def check_compensation_share(value) -> float:
+    """``value`` as a compensation share, or a ValueError naming it."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value <= 1.0:
+        raise ValueError(f"compensation_share = {value!r} is not allowed: must be a number in [0, 1]")
+    return float(value)
+
+
 class BankController(StatefulController):
     """Shared step of the controllers that use the bank (see the module docstring)."""
 
@@ -217,6 +230,10 @@ class BankController(StatefulController):
     supervisor = SupervisorConfig(enabled=False)
     """The simplex supervisor (``supervisor.py``); off for the controllers it would compare against
     (the nominal law is the single MPC's), on for the MMFTCS family."""
+    compensation_share = 1.0
+    """The share s of the fault compensation that goes out: u_nominal + s (u - u_nominal), u_nominal
+    the normal design's command on the same sample (:meth:`_share_of`; 1: the command as it is;
+    ``fault-oracle``'s parameter of that name sets it)."""
 
     def __init__(self, vehicle: Vehicle, Ts: float, *, name: str | None = None, config: BankConfig | None = None,
                  modes=None, preview: str = "yaw", **params):
@@ -430,17 +447,24 @@ class BankController(StatefulController):
             rows_l.append(self._supervisor_torques(obs, ctx))
         a, M, lims = np.concatenate(rows_a), np.concatenate(rows_M), np.concatenate(rows_l)
 
-        def nominal():
-            r = self.bank.solve(ctx, [NORMAL_MODE], dhat, (np.ones((1, 6)), np.zeros((1, 6))))
-            return r[NORMAL_MODE].u
-
-        d = supervise(u, nominal, a, M, lims, self.supervisor, theta_max)
+        d = supervise(u, lambda: self._nominal(ctx, dhat), a, M, lims, self.supervisor, theta_max)
         self._theta_next = d.theta
         info["supervisor_active"] = 1.0 if d.active else 0.0
         info["supervisor_theta"] = d.theta
         info["supervisor_fallback"] = 1.0 if d.fallback else 0.0
         info["supervisor_excess"] = d.excess
         return self._torque_step(d.u, obs, ctx, info)
+
+    def _nominal(self, ctx, dhat) -> np.ndarray:
+        """The normal design's command on this sample: the bank's normal mode solved for healthy
+        actuators (the supervisor's safety law, and what ``compensation_share`` is counted from)."""
+        r = self.bank.solve(ctx, [NORMAL_MODE], dhat, (np.ones((1, 6)), np.zeros((1, 6))))
+        return r[NORMAL_MODE].u
+
+    def _share_of(self, ctx, dhat, u) -> np.ndarray:
+        """``compensation_share`` s of the way from :meth:`_nominal` to ``u``."""
+        un = np.asarray(self._nominal(ctx, dhat), dtype=float)
+        return un + self.compensation_share * (np.asarray(u, dtype=float) - un)
 
     def _supervisor_torques(self, obs: Observation, ctx) -> np.ndarray:
         """(4) the wheel torques the supervisor lets a command have: ``SupervisorConfig.torque_share``
@@ -509,6 +533,8 @@ class BankController(StatefulController):
         modes = self.select(obs, rec)
         results = self.bank.solve(ctx, modes, dhat, self.magnitudes(obs, rec, modes))
         u, status, info = self.combine(obs, results, rec)
+        if self.compensation_share != 1.0:
+            u = self._share_of(ctx, dhat, u)
         if self.supervisor.enabled:
             u = self._supervise(ctx, obs, rec, dhat, u, info, belief)
         est = getattr(rec, "estimate", None)

@@ -16,7 +16,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from mmftc.control.bank_controller import BankController
+from mmftc.control.bank_controller import COMPENSATION_SHARE, BankController, check_compensation_share
 from mmftc.control.base import CONTROL_ERRORS, Command, Observation, StatefulController, Status, safe_hold
 from mmftc.control.registry import Param
 from mmftc.faults import NORMAL_MODE, TYPICAL_MODES
@@ -100,17 +100,24 @@ class FaultOracleController(BankController):
 
     ``delay`` d > 0: told the truth d samples late (the fault in force at k - d; none before the
     run's sample d): the bound for a causal estimator that needs d samples to identify a fault
-    (``fault-oracle-causal``, d = 1: no causal estimator sees a fault before it has acted once)."""
+    (``fault-oracle-causal``, d = 1: no causal estimator sees a fault before it has acted once).
+
+    ``compensation_share`` s < 1: only the share s of the compensation goes out, u_nominal + s (u -
+    u_nominal) with u_nominal the normal design's command on the same sample (the single MPC's law):
+    a perfect estimate that deliberately under-compensates, which keeps the peak when a fault clears
+    lower at the price of a residual error while it lasts (docs/estimation.md, "What a perfect
+    causal estimator scores")."""
 
     name = "fault-oracle"
     uses_observer = False
     PARAMS = SingleMPCController.PARAMS + (
-        Param("delay", 0, "samples late the true fault is told (0: at once)", int, 0, 100),)
+        Param("delay", 0, "samples late the true fault is told (0: at once)", int, 0, 100), COMPENSATION_SHARE)
 
-    def __init__(self, vehicle: Vehicle, Ts: float, delay: int = 0, **kw):
+    def __init__(self, vehicle: Vehicle, Ts: float, delay: int = 0, compensation_share: float = 1.0, **kw):
         if isinstance(delay, bool) or not isinstance(delay, int) or not 0 <= delay <= 100:
             raise ValueError(f"delay = {delay!r} is not allowed: must be an integer in 0..100")
         self.delay = delay
+        self.compensation_share = check_compensation_share(compensation_share)
         super().__init__(vehicle, Ts, modes={NORMAL_MODE: TYPICAL_MODES[NORMAL_MODE]}, **kw)
 
     def usable(self, obs):

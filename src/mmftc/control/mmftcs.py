@@ -26,7 +26,13 @@ from dataclasses import replace
 import numpy as np
 
 from mmftc.control.bank import Solutions
-from mmftc.control.bank_controller import BANK_PARAMS, BankController, BankControllerState
+from mmftc.control.bank_controller import (
+    BANK_PARAMS,
+    COMPENSATION_SHARE,
+    BankController,
+    BankControllerState,
+    check_compensation_share,
+)
 from mmftc.control.registry import Param
 from mmftc.control.supervisor import SupervisorConfig
 from mmftc.errors import UserInputError
@@ -339,16 +345,19 @@ class MMFTCSController(_Recognising):
     blend weights follow them by lambda <- (1 - a) lambda + a lambda_recognized (still summing to 1),
     so that when the recognizer's degrees switch sharply the blended command moves over a few samples
     instead of jumping (a = 1: no filter; None: 0.8 with the estimating recognizer, 0.6 with the
-    others, ``WEIGHT_FILTER_ESTIMATING`` and ``WEIGHT_FILTER``)."""
+    others, ``WEIGHT_FILTER_ESTIMATING`` and ``WEIGHT_FILTER``).  ``compensation_share`` s < 1: only s
+    of the way from the normal design's command to the blend goes out, before the supervisor
+    (``BankController.compensation_share``; measured in docs/estimation.md, not the default)."""
 
     name = "mmftcs"
     PARAMS = (Param("weight_filter", WEIGHT_FILTER, "first-order filter gain a of the blend weights (1: no filter)",
                     float, 0.0, 1.0, lo_open=True),
               Param("weight_power", 2.0, "power p of the recognizer's degrees in the blend weights (1: as they are)",
-                    float, 1.0, 20.0)) + _Recognising.PARAMS
+                    float, 1.0, 20.0), COMPENSATION_SHARE) + _Recognising.PARAMS
 
     def __init__(self, vehicle: Vehicle, Ts: float, recognizer: str | Recognizer = "estimating",
-                 weight_filter: float | None = None, weight_power: float = 2.0, **params):
+                 weight_filter: float | None = None, weight_power: float = 2.0, compensation_share: float = 1.0,
+                 **params):
         if weight_filter is None:       # the recognizer's own default (params_for shows it)
             weight_filter = WEIGHT_FILTER_ESTIMATING if recognizer == "estimating" else WEIGHT_FILTER
         if not (0.0 < weight_filter <= 1.0):
@@ -357,6 +366,7 @@ class MMFTCSController(_Recognising):
             raise ValueError(f"weight_power = {weight_power!r} is not allowed: must be in [1, 20]")
         self.weight_filter = weight_filter
         self.weight_power = float(weight_power)
+        self.compensation_share = check_compensation_share(compensation_share)
         super().__init__(vehicle, Ts, recognizer, **params)
 
     def blend_weights(self, prev, rec):
