@@ -158,6 +158,40 @@ def test_a_stack_of_estimated_designs_is_the_designs():
             np.testing.assert_array_equal(stack[i], bank.design(m, ctx.v, ctx.mu, sig[i].tolist()).P)
 
 
+def test_banks_of_the_same_design_share_their_lqr_designs_and_a_run_is_the_same_either_way(monkeypatch):
+    """``bank.shared_design``: a second bank of the same car, period and MPC settings takes the first
+    one's designs (the same read-only objects), one of other settings designs its own; a run with the
+    process's designs shared is a run without them, to the bit; the cache holds at most
+    SHARED_DESIGNS_MAX designs, the least recently used dropped first."""
+    import mmftc
+    from mmftc.control import bank as bankmod
+    from mmftc.sim.scenario import load_scenario
+
+    veh = mmftc.vehicle_preset()
+    a = mmftc.make_controller("mmftcs", veh, 0.05).bank
+    b = mmftc.make_controller("mmftcs", veh, 0.05).bank
+    c = mmftc.make_controller("mmftcs", veh, 0.05, horizon=5).bank
+    assert a._design_id == b._design_id != c._design_id
+    assert mmftc.make_controller("mmftcs", veh, 0.04).bank._design_id != a._design_id
+    da = a.design(2, 20.0, 1.0, [0.35, 1, 1, 1, 1, 1])
+    assert b.design(2, 20.0, 1.0, [0.36, 1, 1, 1, 1, 1]) is da          # the same rounded sigma
+    assert not da.P.flags.writeable
+    assert c.design(2, 20.0, 1.0, [0.35, 1, 1, 1, 1, 1]) is not da
+
+    sc = load_scenario("test1")
+    cols = ["u_delta_f", "u_delta_r", "u_T_fl", "u_T_fr", "u_T_rl", "u_T_rr"]
+    shared = mmftc.simulate(sc, mmftc.make_controller("mmftcs", sc.vehicle, sc.Ts)).matrix(cols)
+    monkeypatch.setattr(bankmod, "_SHARED_DESIGNS", bankmod.OrderedDict())
+    monkeypatch.setattr(bankmod, "SHARED_DESIGNS_MAX", 3)
+    alone = mmftc.simulate(sc, mmftc.make_controller("mmftcs", sc.vehicle, sc.Ts)).matrix(cols)
+    np.testing.assert_array_equal(alone, shared)
+    assert len(bankmod._SHARED_DESIGNS) == 3
+    d = mmftc.make_controller("mmftcs", veh, 0.05).bank
+    first = next(iter(bankmod._SHARED_DESIGNS))
+    d.design(1, 7.0, 0.5)
+    assert first not in bankmod._SHARED_DESIGNS and len(bankmod._SHARED_DESIGNS) == 3
+
+
 def test_the_compiled_observer_update_is_the_numpy_one():
     """``observer.update_one`` (one equation, the joint least squares) against the numpy update, on
     the observer states of a run with a stuck steer and motor offsets."""

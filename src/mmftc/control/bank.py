@@ -10,6 +10,9 @@ ahead design point, then cached.
 
 from __future__ import annotations
 
+import hashlib
+import pickle
+from collections import OrderedDict
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
@@ -35,6 +38,36 @@ if TYPE_CHECKING:     # imported where used (ControllerBank.__init__), for the c
 
 
 QP_METHODS = ("auto", "condensed", "riccati")
+SHARED_DESIGNS_MAX = 4096
+"""Most LQR designs the process keeps for all its banks (:func:`shared_design`; a design is about
+2 kB, so at most about 8 MB)."""
+_SHARED_DESIGNS: OrderedDict[tuple, LQRDesign] = OrderedDict()
+
+
+def design_identity(vehicle: Vehicle, Ts: float, mpc: MPCConfig, scaling: Scaling, compiled: bool) -> str:
+    """What a bank's LQR designs depend on besides the design point (the sigmas, the grid speed and
+    the friction), as a digest: two banks with the same identity design every point alike."""
+    blob = pickle.dumps((vehicle, float(Ts), mpc, scaling, bool(compiled)), protocol=4)
+    return hashlib.blake2b(blob, digest_size=16).hexdigest()
+
+
+def shared_design(key: tuple, make) -> LQRDesign:
+    """The design of ``key`` (a bank's :func:`design_identity` and its design point) from the
+    process's cache, or ``make()`` stored there read-only (least recently used dropped beyond
+    :data:`SHARED_DESIGNS_MAX`): the runs of a campaign on one car and controller design each point
+    once per worker, not once per run."""
+    d = _SHARED_DESIGNS.get(key)
+    if d is not None:
+        _SHARED_DESIGNS.move_to_end(key)
+        return d
+    d = make()
+    for v in vars(d).values():
+        if isinstance(v, np.ndarray):
+            v.flags.writeable = False
+    _SHARED_DESIGNS[key] = d
+    if len(_SHARED_DESIGNS) > SHARED_DESIGNS_MAX:
+        _SHARED_DESIGNS.popitem(last=False)
+    return d
 
 
 @dataclass(frozen=True)
@@ -178,6 +211,8 @@ class ControllerBank:
         self._designs: dict[tuple, LQRDesign] = {}
         self._static_mp: dict[float, ModelParams] = {}
         self._compiled = use_compiled(self.config.compiled)
+        self._design_id = design_identity(vehicle, Ts, self.config.mpc, self.scaling, self._compiled)
+        """:func:`design_identity` of this bank (its designs come from :func:`shared_design`)."""
         from mmftc.control import fastqp, riccati
         self._fast = fastqp if self._compiled else None
         self._fast_ws: dict[int, fastqp.BankWorkspace] = {}
@@ -222,8 +257,10 @@ class ControllerBank:
         return max(round(v / step) * step, step)
 
     def design(self, mode: int, v: float, mu: float, sigma=None) -> LQRDesign:
-        """The mode's LQR at grid speed nearest v (cached); ``sigma``: design for these
-        effectivenesses instead of the mode's own (rounded to ``SIGMA_STEP`` for the cache)."""
+        """The mode's LQR at grid speed nearest v and friction mu to 0.001 (cached in the bank and,
+        through :func:`shared_design`, for every bank of the process with the same
+        :func:`design_identity`); ``sigma``: design for these effectivenesses instead of the mode's own
+        (rounded to ``SIGMA_STEP`` for the cache)."""
         v_grid = self.grid_speed(v)
         key: tuple[int | tuple[float, ...], float, float]       # (the mode or its sigma, v, mu)
         if sigma is None:
@@ -235,10 +272,12 @@ class ControllerBank:
             key = (sig, v_grid, round(mu, 3))
         d = self._designs.get(key)
         if d is None:
-            mp = self.static_params(mu)
-            m = step_model(np.zeros(8), v_grid, mp, self.Ts, self._compiled)
-            d = design_lqr(m, sig, self.scaling, mp, self.config.mpc, self.vehicle.limits.rear_steer, key[2])
-            self._designs[key] = d
+            def make() -> LQRDesign:      # a function of the key alone (the friction as rounded)
+                mp = ModelParams.from_vehicle(self.vehicle, mu=key[2])
+                m = step_model(np.zeros(8), v_grid, mp, self.Ts, self._compiled)
+                return design_lqr(m, sig, self.scaling, mp, self.config.mpc, self.vehicle.limits.rear_steer, key[2])
+            point = (tuple(float(s) for s in sig), "own" if sigma is None else "rounded", v_grid, key[2])
+            d = self._designs[key] = shared_design((self._design_id,) + point, make)
         return d
 
     def envelope_limits(self, v: float, mu: float) -> np.ndarray:

@@ -353,7 +353,7 @@ class MMFTCSController(_Recognising):
     PARAMS = (Param("weight_filter", WEIGHT_FILTER, "first-order filter gain a of the blend weights (1: no filter)",
                     float, 0.0, 1.0, lo_open=True),
               Param("weight_power", 2.0, "power p of the recognizer's degrees in the blend weights (1: as they are)",
-                    float, 1.0, 20.0), COMPENSATION_SHARE) + _Recognising.PARAMS
+                    float, 1.0, 20.0)) + _Recognising.PARAMS + (COMPENSATION_SHARE,)
 
     def __init__(self, vehicle: Vehicle, Ts: float, recognizer: str | Recognizer = "estimating",
                  weight_filter: float | None = None, weight_power: float = 2.0, compensation_share: float = 1.0,
