@@ -14,13 +14,13 @@ from mmftc.recognizer.residual import EstimatingConfig, EstimatingRecognizer
 
 
 def _config(**kw):
-    est = {k: kw.pop(k) for k in ("persistence",) if k in kw}
+    est = {k: kw.pop(k) for k in ("persistence", "clearing") if k in kw}
     return EstimatingConfig(estimator=EstimatorConfig(**est), **kw)
 
 
 def test_the_compiled_recognition_equals_the_reference_with_every_option_on():
     rng = np.random.default_rng(11)
-    cfg = _config(persistence=0.5, variant_blend=True)
+    cfg = _config(persistence=0.5, variant_blend=True, clearing=2)
     a, b = EstimatingRecognizer(cfg, compiled=True), EstimatingRecognizer(cfg, compiled=False)
     sa, sb = a.initial_state(), b.initial_state()
     unit = np.r_[1e-3, 1e-3, 1, 1, 1, 1]
@@ -30,6 +30,9 @@ def test_the_compiled_recognition_equals_the_reference_with_every_option_on():
         sig = np.where((k // 40) % 3 == 1, np.r_[0.3, 1, 0.5, 1, 1, 0.2], 1.0)
         stuck = (k // 50) % 2 == 1
         r = (sig - 1) * u + rng.normal(0, 3, 6) * unit
+        if (k // 30) % 2 == 1:                 # offsets that come and clear
+            r[1] += 8e-3
+            r[4] -= 60.0
         if stuck:
             r[3] = 150.0 - u[3]
         res = Residual(r, u, rng.normal(0, 5, 6), float(rng.uniform(0.1, 1.0)))
@@ -149,3 +152,34 @@ def test_persistence_counts_the_excited_samples_and_holds_back_loss_of_effective
     assert plain.estimate(s0).kind[0] == LOE and plain.estimate(s0).sigma[0] < 0.1
     sp = est.update(sp, 1.5 * r, 1.5 * u)                # a second excited sample
     assert est.persist(sp)[0] == pytest.approx(1 - np.exp(-2.0))
+
+
+def _feed(est, samples):
+    state = est.initial_state()
+    for u, r in samples:
+        state = est.update(state, np.r_[r, 0, 0, 0, 0, 0], np.r_[u, 0, 0, 0, 0, 0])
+    return state
+
+
+def test_a_cleared_offset_restarts_the_window_instead_of_reading_stuck():
+    """A front-steer offset of +0.6 deg (0.0106 rad) on a steady command of 0.0158 rad clears; the
+    next two samples deliver what is asked (0.0158, then 0.0226: residuals 0.001 and -0.0005, what
+    the observer read in the transients campaign's clearing step).  Without the clearing rule the
+    window mixes the two and reads the steer stuck at 0.022 rad (the sigma = 0 design then stops
+    it); with ``clearing = 2`` the window restarts from those two samples and reads normal; one
+    such sample alone, or a fault that goes on, restarts nothing."""
+    off = [(0.0158, 0.01063)] * 6
+    clear = [(0.01581, 0.00101), (0.02258, -0.00049)]
+    old = FaultEstimator(EstimatorConfig())
+    new = FaultEstimator(EstimatorConfig(clearing=2))
+    e_old = old.estimate(_feed(old, off + clear))
+    assert e_old.kind[0] == STUCK and abs(e_old.delta[0] - 0.0221) < 1e-3
+    st = _feed(new, off + clear)
+    assert st.window[:2, 0, 0].tolist() == [1.0, 1.0] and not st.window[2:, 0, 0].any()
+    assert new.estimate(st).kind[0] == 0
+    one = _feed(new, off + clear[:1])                        # one normal sample: not yet a clearing
+    assert one.window[:, 0, 0].all()
+    going_on = _feed(new, off + [(0.0226, 0.0107), (0.0230, 0.0105)])
+    assert going_on.window[:, 0, 0].all() and new.estimate(going_on).kind[0] == 2
+    with pytest.raises(ValueError, match="clearing"):
+        EstimatorConfig(clearing=5)

@@ -98,6 +98,9 @@ ESTIMATE_PARAMS: tuple[Param, ...] = (
     _setting("estimate_persistence", "persistence", _E, _EST,
              "fault estimate: m0 of the persistence factor 1 - exp(-(m - 1)/m0) on a loss of effectiveness or "
              "stuck reading from m excited samples (0: off)", float, 0.0, 100.0),
+    _setting("estimate_clearing", "clearing", _E, _EST,
+             "fault estimate: samples in a row that normal explains and the faulty reading before them "
+             "does not, after which the window restarts (a fault that clears; 0: off)", int, 0, 3),
     _setting("estimate_quality_power", "quality_power", _E, _ESTG,
              "fault estimate: power of the fit quality on a fitted variant's degree (0: quality ignored)",
              float, 0.0, 100.0),

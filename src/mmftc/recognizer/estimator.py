@@ -56,6 +56,9 @@ import numpy as np
 from mmftc.faults import FaultEstimate
 
 KINDS = ("normal", "loss_of_effectiveness", "offset", "stuck")
+CLEARING_EXCITATION = 4.0
+"""|u| / s a sample must have to count towards a clearing (``EstimatorConfig.clearing``): near a
+zero of the command a loss of effectiveness delivers what is asked, as a healthy actuator does."""
 NORMAL, LOE, OFFSET, STUCK = range(4)
 _TINY = 1e-12
 
@@ -102,7 +105,17 @@ class EstimatorConfig:
     and on offsets too, it cost Test 1 25 % of its RMS: an offset read from the first sample is
     what compensates it at once.)"""
 
+    clearing: int = 0
+    """k: the window restarts after k samples in a row that normal explains and the faulty reading
+    of the samples before them does not (:meth:`FaultEstimator.restart`; 0: off).  At a fault's
+    clearing the window otherwise mixes the two and reads "stuck at a value" for a sample or two:
+    the σ = 0 design then stops the steer (docs/estimation.md, "A fault that clears")."""
+
     def __post_init__(self) -> None:
+        if not (isinstance(self.clearing, int) and not isinstance(self.clearing, bool)
+                and 0 <= self.clearing <= 3):
+            raise ValueError(f"EstimatorConfig.clearing = {self.clearing!r} is not allowed: must be an integer "
+                             "in 0..3 (0: off)")
         if not (math.isfinite(self.change) and self.change >= 0):
             raise ValueError(f"EstimatorConfig.change = {self.change!r} is not allowed: must be >= 0 (0: never)")
         for n in ("steer_scale", "torque_scale", "distinct", "evidence"):
@@ -216,13 +229,41 @@ class FaultEstimator:
         actuator whose newest sample no hypothesis fitted over the window explains: its squared
         residual against each hypothesis's prediction above ``change``.  The fits then see the new
         behaviour alone, and a fault is read at once rather than once the window has forgotten
-        what came before it."""
+        what came before it.  With ``clearing`` k > 0, also the samples before the k newest where
+        those k are each explained by normal and by none of the faulty readings that fit the
+        samples before them better than normal by more than ``change`` (there being one: a fault
+        that clears; normal explains every new sample, so the first rule never fires, and the mixed
+        window reads "stuck at a value" for a sample or two)."""
         if self.config.change == 0.0:
             return window
         a, dl, c = _fitted(self.sums(window))
         u0, r0 = window[0, 1], window[0, 2]
         pred = np.stack([np.zeros(6), a * u0, dl, c - u0])
         changed = np.min((r0 - pred) ** 2, axis=0) * window[0, 0] > self.config.change
+        k = self.config.clearing
+        if k:
+            # a clearing: the k newest samples normal, and the samples before them a faulty reading
+            # those k do not fit (the change rule cannot see it: normal explains each of them)
+            old = window.copy()
+            old[:k, 0] = 0.0
+            so = self.sums(old)
+            ao, dlo, co = _fitted(so)
+            n, su, suu, sr, sur, srr = so.T
+            n_ = np.maximum(n, _TINY)
+            sw, sww = su + sr, suu + 2.0 * sur + srr
+            e_old = np.stack([srr - 2.0 * ao * sur + ao * ao * suu, srr - sr * sr / n_, sww - sw * sw / n_])
+            # the faulty readings (loss of effectiveness, offset, stuck) that explain the samples
+            # before the k newest better than normal by more than the change threshold
+            held = self.config.smoothing * (srr[None, :] - e_old) > self.config.change
+            cleared = held.any(axis=0)
+            for q in range(k):
+                uq, rq, pq = window[q, 1], window[q, 2], window[q, 0]
+                miss = (rq - np.stack([ao * uq, dlo, co - uq])) ** 2 * pq > self.config.change
+                cleared &= ((rq * rq * pq <= self.config.change) & (miss | ~held).all(axis=0)
+                            & (np.abs(uq) >= CLEARING_EXCITATION))
+            if cleared.any():
+                window = window.copy()
+                window[k:, 0, cleared] = 0.0
         if changed.any():
             window = window.copy()
             window[1:, 0, changed] = 0.0
@@ -384,6 +425,8 @@ class EstimateDesign(NamedTuple):
     variant_blend: float
     """1: a group's loss-of-effectiveness design takes the typical and the fitted variants' sigmas
     weighted by their degrees; 0: the likelier variant's (``EstimatingConfig.variant_blend``)."""
+    clearing: float
+    """k of ``EstimatorConfig.clearing`` (0: off)."""
 
 
 class EstimateOut(NamedTuple):

@@ -244,7 +244,7 @@ class EstimatingRecognizer:
             float(ec.evidence), float(ec.change), float(ec.prior), float(ec.stuck_prior),
             float(self.config.fault_prior), float(self.config.quality_power), float(self.config.held_min),
             np.array([t[0] for t in _TYPICAL]), np.array([t[1] for t in _TYPICAL]), hyp, self._active,
-            float(ec.persistence), 1.0 if self.config.variant_blend else 0.0)
+            float(ec.persistence), 1.0 if self.config.variant_blend else 0.0, float(ec.clearing))
         """The settings the compiled kernel reads (``fastestimate.EstimateDesign``)."""
         self._design_fields = tuple(self.design)
         """The same as a plain tuple, as the kernel is called: numba's dispatcher types a plain
