@@ -49,6 +49,49 @@ def recognize(window_in, residual, u_now, trust, scale, window, memory_in, memor
     slope_out, info_out = memory_out
     (wts, scales, b, d0, mem, ev, chg, p_fit, p_held, p_typ, qpow, held_min, typ_sigma, typ_delta, mode_hyp,
      active, m0, vblend, clear) = design
+    k = int(clear)
+    if k > 0 and chg > 0.0:
+        # a clearing (estimator.FaultEstimator.restart): the k newest samples normal and excited, the
+        # samples before them a faulty reading none of the k fits; those samples dropped.  A pass of
+        # its own with run-time bounds (not unrolled with the loop below: a second of compiling)
+        n_win = window.shape[0]
+        for i in range(window.shape[2]):
+            on, osu, osuu, osr, osur, osrr = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+            for j in range(k, n_win):
+                w = wts[j] * window[j, 0, i]
+                u = window[j, 1, i]
+                r = window[j, 2, i]
+                on += w
+                osu += w * u
+                osuu += w * u * u
+                osr += w * r
+                osur += w * u * r
+                osrr += w * r * r
+            on_ = max(on, TINY)
+            ao = osur / max(osuu, TINY) if osuu > TINY else 0.0
+            ao = min(max(ao, -1.0), 0.0)
+            dlo = osr / on_
+            co = (osu + osr) / on_
+            osw = osu + osr
+            hl = b * (osrr - (osrr - 2.0 * ao * osur + ao * ao * osuu)) > chg   # the readings of the older samples
+            ho = b * (osrr - (osrr - osr * osr / on_)) > chg
+            hh = b * (osrr - ((osuu + 2.0 * osur + osrr) - osw * osw / on_)) > chg
+            cleared = hl or ho or hh
+            for q in range(k):
+                uq = window[q, 1, i]
+                rq = window[q, 2, i]
+                pq = window[q, 0, i]
+                if rq * rq * pq > chg or abs(uq) < CLEARING_EXCITATION:
+                    cleared = False
+                if hl and (rq - ao * uq) ** 2 * pq <= chg:
+                    cleared = False
+                if ho and (rq - dlo) ** 2 * pq <= chg:
+                    cleared = False
+                if hh and (rq - (co - uq)) ** 2 * pq <= chg:
+                    cleared = False
+            if cleared:
+                for j in range(k, n_win):
+                    window[j, 0, i] = 0.0
     theta, sig_out, dl_out, kind_out, est_sig, est_dl, conf_out = out
     W = window.shape[0]
     E = np.empty((4, 6))
@@ -82,63 +125,6 @@ def recognize(window_in, residual, u_now, trust, scale, window, memory_in, memor
             a0 = sur / max(suu, TINY) if suu > TINY else 0.0
             a0 = min(max(a0, -1.0), 0.0)
             e0 = min(min(r0 * r0, (r0 - a0 * u0) ** 2), min((r0 - sr / n_) ** 2, (r0 - (su + sr) / n_ + u0) ** 2))
-            k = int(clear)
-            if k > 0:     # a clearing: the k newest normal, the samples before them a reading they do not fit
-                on, osu, osuu, osr, osur, osrr = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-                for j in range(k, W):
-                    w = wts[j] * window[j, 0, i]
-                    u = window[j, 1, i]
-                    r = window[j, 2, i]
-                    on += w
-                    osu += w * u
-                    osuu += w * u * u
-                    osr += w * r
-                    osur += w * u * r
-                    osrr += w * r * r
-                on_ = max(on, TINY)
-                ao = osur / max(osuu, TINY) if osuu > TINY else 0.0
-                ao = min(max(ao, -1.0), 0.0)
-                dlo = osr / on_
-                co = (osu + osr) / on_
-                osw = osu + osr
-                el = osrr - 2.0 * ao * osur + ao * ao * osuu
-                eo = osrr - osr * osr / on_
-                eh = (osuu + 2.0 * osur + osrr) - osw * osw / on_
-                hl = b * (osrr - el) > chg          # the readings that explain the older samples
-                ho = b * (osrr - eo) > chg
-                hh = b * (osrr - eh) > chg
-                cleared = hl or ho or hh
-                for q in range(k):
-                    uq = window[q, 1, i]
-                    rq = window[q, 2, i]
-                    pq = window[q, 0, i]
-                    if rq * rq * pq > chg or abs(uq) < CLEARING_EXCITATION:
-                        cleared = False
-                    if hl and (rq - ao * uq) ** 2 * pq <= chg:
-                        cleared = False
-                    if ho and (rq - dlo) ** 2 * pq <= chg:
-                        cleared = False
-                    if hh and (rq - (co - uq)) ** 2 * pq <= chg:
-                        cleared = False
-                if cleared:
-                    for j in range(k, W):
-                        window[j, 0, i] = 0.0
-                    S[i, 0] = 0.0
-                    S[i, 1] = 0.0
-                    S[i, 2] = 0.0
-                    S[i, 3] = 0.0
-                    S[i, 4] = 0.0
-                    S[i, 5] = 0.0
-                    for j in range(k):
-                        w = wts[j] * window[j, 0, i]
-                        u = window[j, 1, i]
-                        r = window[j, 2, i]
-                        S[i, 0] += w
-                        S[i, 1] += w * u
-                        S[i, 2] += w * u * u
-                        S[i, 3] += w * r
-                        S[i, 4] += w * u * r
-                        S[i, 5] += w * r * r
             if e0 * window[0, 0, i] > chg:
                 for j in range(1, W):
                     window[j, 0, i] = 0.0
